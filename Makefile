@@ -1,0 +1,81 @@
+# cntqc build and run targets. Everything a fresh machine needs installs from here.
+#
+#   make calibrate   stage one (ASE + LAMMPS) and stage two (fit) for every bridge type
+#   make test        the whole test suite (Rust + Python)
+#   make setup       Python virtual environment (pinned ASE, LAMMPS) and the Rust build
+#
+# Builds and the virtual environment live in a cache outside the work tree so that
+# sessions and CI on the same machine reuse them.
+
+CNTQC_CACHE ?= $(HOME)/.cache/cntqc
+export CARGO_TARGET_DIR ?= $(CNTQC_CACHE)/target
+VENV ?= $(CNTQC_CACHE)/venv
+PY := $(VENV)/bin/python
+LMP := $(VENV)/bin/lmp
+REQS := calibration/requirements.txt
+VENV_STAMP := $(VENV)/.cntqc-$(shell sha256sum $(REQS) | cut -c1-16)
+CNTQC := $(CARGO_TARGET_DIR)/release/cntqc
+JOBS ?= $(shell nproc)
+export CNTQC_LMP := $(LMP)
+export PYTHONPATH := $(CURDIR)/calibration
+
+.PHONY: setup venv build calibrate fit table test test-rust test-physics test-python \
+        fixtures bench fmt lint clean
+
+setup: venv build
+
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP): $(REQS)
+	@echo "==> creating Python environment in $(VENV)"
+	@command -v python3 >/dev/null || { echo "error: python3 not found; install Python >= 3.10" >&2; exit 1; }
+	rm -rf $(VENV)
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -r $(REQS)
+	@$(LMP) -h | grep -qw rebo || { echo "error: $(LMP) lacks pair_style rebo (MANYBODY package)" >&2; exit 1; }
+	@echo "==> LAMMPS: $$($(LMP) -h | grep -m1 -i 'Large-scale')"
+	touch $@
+
+build:
+	cargo build --release --locked
+
+calibrate: setup
+	$(PY) -m cntqc_calib run --jobs $(JOBS)
+	$(CNTQC) fit
+	$(CNTQC) table --format md
+
+fit: build
+	$(CNTQC) fit
+
+table: build
+	$(CNTQC) table --format md
+
+test: test-rust test-python
+
+test-rust:
+	cargo test --release --locked
+
+# The physics alone, without the polars/plotters output layer: fast edit-test loop.
+test-physics:
+	cargo test --release --locked --no-default-features
+
+test-python: venv
+	$(PY) -m pytest -q calibration/tests
+
+# Regenerate the committed LAMMPS reference fixtures of the constitutive core.
+fixtures: venv
+	$(PY) -m cntqc_calib.fixtures --out tests/fixtures/lammps
+
+bench:
+	cargo bench --locked
+
+fmt:
+	cargo fmt
+
+lint:
+	cargo fmt --check
+	cargo clippy --release --locked --all-targets -- -D warnings
+
+clean:
+	rm -rf calibration/runs calibration/plots
