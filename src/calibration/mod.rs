@@ -1,0 +1,1 @@
+//! Bridge-law calibration (stage two): records from LAMMPS, argmin fits, parameter file.

@@ -1,0 +1,45 @@
+//! Command-line interface. Only this module knows clap: parse -> validated options -> run.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+mod fit;
+mod material;
+mod table;
+
+#[derive(Parser)]
+#[command(
+    name = "cntqc",
+    version,
+    about = "Multiscale mechanics of bridged multi-walled carbon nanotubes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// REBO-II / exponential Cauchy-Born material queries; prints one JSON object on stdout.
+    Material(material::Args),
+    /// Fit the bridge laws (k_r, r_0, k_theta, r_cut) from the LAMMPS calibration records.
+    Fit(fit::Args),
+    /// Print the calibrated bridge parameters in the paper's units beside Table 1.
+    Table(table::Args),
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Material(a) => material::run(a),
+        Command::Fit(a) => fit::run(a),
+        Command::Table(a) => table::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Graphene lattice geometry and the exponential Cauchy-Born map.

@@ -1,0 +1,18 @@
+//! cntqc: multiscale mechanics of covalently bridged multi-walled carbon nanotubes.
+//!
+//! Units everywhere inside the library: eV, Angstrom, radians. Conversions to the paper's
+//! aJ and nm happen only in [`output`] at export.
+//!
+//! Data flows one way, and the modules are ordered the same way:
+//! [`potential`] (REBO-II) -> [`lattice`] (graphene lattice, exponential Cauchy-Born map)
+//! -> [`material`] (energy density W(C, K)) -> ... ; [`calibration`] fits the bridge laws
+//! from LAMMPS records; [`output`] writes tables and plots.
+
+pub mod calibration;
+pub mod lattice;
+pub mod material;
+pub mod math;
+#[cfg(feature = "tables")]
+pub mod output;
+pub mod potential;
+pub mod units;

@@ -1,0 +1,1 @@
+//! Tables and plots (polars, plotters): the thin output layer.

@@ -1,0 +1,1 @@
+//! REBO-II (Brenner 2002) as LAMMPS's pair_style rebo evaluates it.

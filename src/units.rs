@@ -1,0 +1,12 @@
+//! Unit conversions, used only at export. Internal units are eV, Angstrom, radians.
+
+/// 1 eV in aJ (attojoule).
+pub const AJ_PER_EV: f64 = 0.160_217_663_4;
+/// 1 eV/A^2 in aJ/nm^2.
+pub const AJ_PER_NM2_PER_EV_PER_A2: f64 = AJ_PER_EV * 100.0;
+/// 1 A in nm.
+pub const NM_PER_A: f64 = 0.1;
+/// 1 eV/A in nN.
+pub const NN_PER_EV_PER_A: f64 = 1.602_176_634;
+/// 1 eV/A^2 in N/m (J/m^2).
+pub const N_PER_M_PER_EV_PER_A2: f64 = 16.021_766_34;
