@@ -40,3 +40,40 @@ impl Sym2 {
         Self::new(a[0], a[1], a[2])
     }
 }
+
+/// A 3-vector over a generic scalar (f64 or a num-dual number), for kernels that are
+/// differentiated by forward-mode automatic differentiation.
+#[derive(Debug, Clone, Copy)]
+pub struct GVec3<S> {
+    pub x: S,
+    pub y: S,
+    pub z: S,
+}
+
+impl<S: num_dual::DualNum<f64> + Copy> GVec3<S> {
+    pub fn new(x: S, y: S, z: S) -> Self {
+        Self { x, y, z }
+    }
+    pub fn dot(&self, o: &Self) -> S {
+        self.x * o.x + self.y * o.y + self.z * o.z
+    }
+    pub fn cross(&self, o: &Self) -> Self {
+        Self::new(
+            self.y * o.z - self.z * o.y,
+            self.z * o.x - self.x * o.z,
+            self.x * o.y - self.y * o.x,
+        )
+    }
+    pub fn norm(&self) -> S {
+        self.dot(self).sqrt()
+    }
+    pub fn sub(&self, o: &Self) -> Self {
+        Self::new(self.x - o.x, self.y - o.y, self.z - o.z)
+    }
+    pub fn neg(&self) -> Self {
+        Self::new(-self.x, -self.y, -self.z)
+    }
+    pub fn re(&self) -> Vec3 {
+        Vec3::new(self.x.re(), self.y.re(), self.z.re())
+    }
+}

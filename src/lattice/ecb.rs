@@ -1,0 +1,182 @@
+//! The exponential Cauchy-Born map (Arroyo & Belytschko, J. Mech. Phys. Solids 50 (2002)
+//! 1941; Int. J. Numer. Meth. Eng. 59 (2004) 419), in its local approximation that is exact
+//! on every cylinder.
+//!
+//! Inputs are the surface metric C (Green deformation tensor) and curvature K (second
+//! fundamental form), both pulled back to reference coordinates. With the principal
+//! curvatures k_a and C-orthonormal principal directions v_a (K v = k C v), a reference
+//! lattice vector L is mapped to the chord of the geodesic with initial velocity F L:
+//!   p_a = v_a^T C L,  a(L) = ( sin(k_1 p_1)/k_1, sin(k_2 p_2)/k_2,
+//!                              (1 - cos k_1 p_1)/k_1 + (1 - cos k_2 p_2)/k_2 )
+//! in the orthonormal frame {F v_1, F v_2, n}. The energy only needs lengths and angles, so
+//! the vectors are returned in that frame.
+//!
+//! Computation: C = U^T U (Cholesky, U upper triangular), so l = U L are the components of
+//! F L in an orthonormal tangent basis, and K~ = U^-T K U^-1 is symmetric; its orthonormal
+//! eigenvectors w_a give p_a = w_a . l. At an umbilic (k_1 = k_2) any orthonormal pair
+//! serves and the pair of the Cholesky frame is used: that branch avoids the singular
+//! eigenvector derivatives.
+
+use num_dual::DualNum;
+
+use crate::math::{GVec3, Vec2};
+
+/// Below this |k_1 - k_2| / 2 (1/A) a state is treated as umbilic.
+pub const UMBILIC_TOL: f64 = 1e-9;
+
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum MetricError {
+    #[error("the metric C = [[{cxx}, {cxy}], [{cxy}, {cyy}]] is not positive definite (a collapsed or inverted surface element)")]
+    NotPositiveDefinite { cxx: f64, cyy: f64, cxy: f64 },
+}
+
+/// The local geometry of a point: metric factor and principal frame.
+#[derive(Debug, Clone, Copy)]
+pub struct LocalFrame<S> {
+    /// Upper-triangular Cholesky factor of C: (u11, u12, u22).
+    u: [S; 3],
+    /// Principal curvatures.
+    pub k: [S; 2],
+    /// Orthonormal principal directions in the Cholesky frame.
+    w: [[S; 2]; 2],
+}
+
+impl<S: DualNum<f64> + Copy> LocalFrame<S> {
+    /// `c` and `k` as (xx, yy, xy).
+    pub fn new(c: [S; 3], k: [S; 3]) -> Result<Self, MetricError> {
+        let (cxx, cyy, cxy) = (c[0], c[1], c[2]);
+        let det = cxx * cyy - cxy * cxy;
+        if !(cxx.re() > 0.0 && det.re() > 0.0) {
+            return Err(MetricError::NotPositiveDefinite {
+                cxx: cxx.re(),
+                cyy: cyy.re(),
+                cxy: cxy.re(),
+            });
+        }
+        let u11 = cxx.sqrt();
+        let u12 = cxy / u11;
+        let u22 = (cyy - u12 * u12).sqrt();
+        // U^-1 = [[1/u11, -u12/(u11 u22)], [0, 1/u22]]; K~ = U^-T K U^-1.
+        let i11 = u11.recip();
+        let i12 = -u12 / (u11 * u22);
+        let i22 = u22.recip();
+        let (kxx, kyy, kxy) = (k[0], k[1], k[2]);
+        // First K U^-1, then U^-T times that.
+        let m11 = kxx * i11;
+        let m12 = kxx * i12 + kxy * i22;
+        let m22 = kxy * i12 + kyy * i22;
+        let a = i11 * m11;
+        let b = i11 * m12;
+        let c2 = i12 * m12 + i22 * m22;
+        let h = (a + c2) * 0.5;
+        let half = (a - c2) * 0.5;
+        let disc = half * half + b * b;
+        let (k, w) = if disc.re().sqrt() < UMBILIC_TOL {
+            ([h, h], [[S::one(), S::zero()], [S::zero(), S::one()]])
+        } else {
+            let d = disc.sqrt();
+            // Eigenvector of k_1 = h + d, from the better-conditioned of the two rows.
+            let (x, y) = if half.re() >= 0.0 {
+                (half + d, b)
+            } else {
+                (b, d - half)
+            };
+            let n = (x * x + y * y).sqrt();
+            let (x, y) = (x / n, y / n);
+            ([h + d, h - d], [[x, y], [-y, x]])
+        };
+        Ok(Self {
+            u: [u11, u12, u22],
+            k,
+            w,
+        })
+    }
+
+    /// The deformed chord a(L) of a reference vector L = `base` + `shift`.
+    pub fn map(&self, base: Vec2, shift: [S; 2]) -> GVec3<S> {
+        let lx = shift[0] + base.x;
+        let ly = shift[1] + base.y;
+        let l1 = self.u[0] * lx + self.u[1] * ly;
+        let l2 = self.u[2] * ly;
+        let p = self.w[0][0] * l1 + self.w[0][1] * l2;
+        let q = self.w[1][0] * l1 + self.w[1][1] * l2;
+        let (t1, n1) = arc(self.k[0], p);
+        let (t2, n2) = arc(self.k[1], q);
+        GVec3::new(t1, t2, n1 + n2)
+    }
+}
+
+/// (sin(k s)/k, (1 - cos(k s))/k), smooth and exact as k -> 0.
+fn arc<S: DualNum<f64> + Copy>(k: S, s: S) -> (S, S) {
+    let x = k * s;
+    // sin(x)/x and (1 - cos x)/x^2 = sinc(x/2)^2 / 2.
+    let half = sinc(x * 0.5);
+    (s * sinc(x), k * s * s * half * half * 0.5)
+}
+
+fn sinc<S: DualNum<f64> + Copy>(x: S) -> S {
+    if x.re().abs() > 1e-3 {
+        x.sin() / x
+    } else {
+        let x2 = x * x;
+        // 1 - x^2/6 + x^4/120 - x^6/5040; the next term is below 1e-22 here.
+        ((x2 * (-1.0 / 5040.0) + 1.0 / 120.0) * x2 - 1.0 / 6.0) * x2 + 1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(c: [f64; 3], k: [f64; 3]) -> LocalFrame<f64> {
+        LocalFrame::new(c, k).unwrap()
+    }
+
+    #[test]
+    fn flat_metric_maps_by_the_stretch() {
+        // C = F^T F for F = diag(1.1, 0.9): lengths scale by the stretches.
+        let f = frame([1.21, 0.81, 0.0], [0.0; 3]);
+        let a = f.map(Vec2::new(1.0, 0.0), [0.0; 2]);
+        assert!((a.re().norm() - 1.1).abs() < 1e-14);
+        let b = f.map(Vec2::new(0.0, 1.0), [0.0; 2]);
+        assert!((b.re().norm() - 0.9).abs() < 1e-14);
+        assert!(a.z.abs() < 1e-15);
+    }
+
+    #[test]
+    fn cylinder_chords_are_exact() {
+        // Unit metric, curvature 1/R around X1: a point at arc length s along X1 and axial
+        // offset t lands on the cylinder: chord (R sin(s/R), t, R (1 - cos(s/R))).
+        let r = 3.4;
+        let f = frame([1.0, 1.0, 0.0], [1.0 / r, 0.0, 0.0]);
+        for (s, t) in [(1.42, 0.0), (0.7, -1.2), (-2.1, 0.4)] {
+            let a = f.map(Vec2::new(s, t), [0.0; 2]).re();
+            let exact = crate::math::Vec3::new(r * (s / r).sin(), t, r * (1.0 - (s / r).cos()));
+            // Components in the principal frame; compare invariants.
+            assert!((a.norm() - exact.norm()).abs() < 1e-13);
+            assert!((a.z - exact.z).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn rotated_cylinder_gives_the_same_chord_lengths() {
+        // A cylinder whose axis is at angle phi in the reference plane.
+        let r = 5.0;
+        let phi: f64 = 0.3;
+        let (c, s) = (phi.cos(), phi.sin());
+        // K = (1/R) n n^T with n = (c, s) the curved direction.
+        let k = [c * c / r, s * s / r, c * s / r];
+        let f = frame([1.0, 1.0, 0.0], k);
+        let l = Vec2::new(1.3, -0.4);
+        let along = l.x * c + l.y * s;
+        let across = -l.x * s + l.y * c;
+        let exact = (r * r * (2.0 - 2.0 * (along / r).cos()) + across * across).sqrt();
+        assert!((f.map(l, [0.0; 2]).re().norm() - exact).abs() < 1e-13);
+    }
+
+    #[test]
+    fn non_positive_metric_is_an_error() {
+        assert!(LocalFrame::<f64>::new([1.0, 1.0, 1.0], [0.0; 3]).is_err());
+        assert!(LocalFrame::<f64>::new([-1.0, 1.0, 0.0], [0.0; 3]).is_err());
+    }
+}

@@ -1,0 +1,270 @@
+//! The wall energy density W(C, K) = min over eta of E_site(C, K, eta) / Omega_0.
+//!
+//! E_site is the REBO-II energy of a sublattice-A atom whose neighbourhood is built by the
+//! exponential Cauchy-Born map from the same base atom: the three neighbours at a(A_m + eta),
+//! the six second neighbours at a(A_m - A_n), m != n (never sums of separate chords).
+//! Omega_0 = (3 sqrt 3 / 4) a0^2 is the reference area per atom, so W is per reference area
+//! (eV/A^2). Both sublattices give the same site energy by symmetry (a half-turn about the
+//! normal maps one onto the other).
+//!
+//! Derivatives come from forward-mode automatic differentiation (num-dual) over the eight
+//! inputs (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1, eta_2). At the relaxed shift the
+//! envelope theorem gives S = 2 dW/dC and M = dW/dK directly; the tangent needs the Schur
+//! complement of the shift block.
+
+use nalgebra::{SMatrix, SVector};
+use num_dual::{gradient, hessian, DualNum};
+
+use crate::lattice::{LocalFrame, MetricError, ReferenceLattice};
+use crate::math::{GVec3, Sym2, Vec2};
+use crate::potential::rebo::others;
+use crate::potential::{Rebo, TopologyError};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MaterialError {
+    #[error(transparent)]
+    Topology(#[from] TopologyError),
+    #[error(transparent)]
+    Metric(#[from] MetricError),
+    #[error("inner relaxation of the sublattice shift did not converge in {iterations} Newton steps (|dW/deta| = {residual:.3e} eV/A^3) at C = {c:?}, K = {k:?}")]
+    InnerRelaxation {
+        iterations: usize,
+        residual: f64,
+        c: Sym2,
+        k: Sym2,
+    },
+    #[error("non-finite energy density at C = {c:?}, K = {k:?}, eta = {eta:?}")]
+    NotFinite { c: Sym2, k: Sym2, eta: [f64; 2] },
+}
+
+/// W, its derivatives and the relaxed shift at one (C, K).
+#[derive(Debug, Clone, Copy)]
+pub struct Evaluation {
+    /// W (eV/A^2 of reference area).
+    pub w: f64,
+    /// S = 2 dW/dC (second Piola-Kirchhoff membrane stress, eV/A^2).
+    pub s: Sym2,
+    /// M = dW/dK (bending moment per reference length, eV/A).
+    pub m: Sym2,
+    /// The sublattice shift used (A, reference coordinates).
+    pub eta: Vec2,
+    /// dW/deta at `eta` (eV/A^3): zero up to the relaxation tolerance when relaxed.
+    pub w_eta: Vec2,
+    /// Newton steps the inner relaxation took (0 for a frozen shift or a warm start that
+    /// was already converged).
+    pub newton_steps: usize,
+}
+
+/// The material tangent with the inner shift relaxed: d^2 W / d(C, K)^2 as a 6x6 matrix over
+/// (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy), derivatives with respect to these components
+/// (the off-diagonal component counted once).
+pub type Tangent = SMatrix<f64, 6, 6>;
+
+/// Newton tolerance on |dW/deta| (eV/A^3); W changes by O(residual^2) below it.
+pub const SHIFT_TOL: f64 = 1e-11;
+const MAX_NEWTON: usize = 50;
+
+/// The energy density of one wall: REBO-II on a graphene lattice of given orientation.
+#[derive(Debug, Clone)]
+pub struct EnergyDensity {
+    pub rebo: Rebo,
+    pub lattice: ReferenceLattice,
+    /// Bond vectors A_m and second-neighbour vectors A_m - A_n (n in others(m)).
+    bonds: [Vec2; 3],
+    second: [[Vec2; 2]; 3],
+}
+
+impl EnergyDensity {
+    pub fn new(rebo: Rebo, lattice: ReferenceLattice) -> Self {
+        let bonds = lattice.bonds;
+        let second = std::array::from_fn(|m| {
+            let (a, b) = others(m);
+            [bonds[m] - bonds[a], bonds[m] - bonds[b]]
+        });
+        Self {
+            rebo,
+            lattice,
+            bonds,
+            second,
+        }
+    }
+
+    /// The deformed neighbourhood of the base atom (positions relative to it).
+    pub fn neighbourhood<S: DualNum<f64> + Copy>(
+        &self,
+        c: [S; 3],
+        k: [S; 3],
+        eta: [S; 2],
+    ) -> Result<([GVec3<S>; 3], [[GVec3<S>; 2]; 3]), MetricError> {
+        let frame = LocalFrame::new(c, k)?;
+        let zero = [S::zero(); 2];
+        let first = std::array::from_fn(|m| frame.map(self.bonds[m], eta));
+        let second = std::array::from_fn(|m| {
+            [
+                frame.map(self.second[m][0], zero),
+                frame.map(self.second[m][1], zero),
+            ]
+        });
+        Ok((first, second))
+    }
+
+    /// Site energy per atom (eV) at a given shift.
+    pub fn site_energy<S: DualNum<f64> + Copy>(
+        &self,
+        c: [S; 3],
+        k: [S; 3],
+        eta: [S; 2],
+    ) -> Result<S, MaterialError> {
+        let (first, second) = self.neighbourhood(c, k, eta)?;
+        Ok(self.rebo.site_energy(&first, &second)?)
+    }
+
+    /// W(C, K; eta) at a given shift (eV/A^2), generic for automatic differentiation.
+    pub fn w_at<S: DualNum<f64> + Copy>(
+        &self,
+        c: [S; 3],
+        k: [S; 3],
+        eta: [S; 2],
+    ) -> Result<S, MaterialError> {
+        Ok(self.site_energy(c, k, eta)? / self.lattice.area_per_atom())
+    }
+
+    /// W and all its first derivatives at a fixed shift.
+    pub fn evaluate_at_shift(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta: Vec2,
+    ) -> Result<Evaluation, MaterialError> {
+        let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
+        let (w, g) = gradient(
+            |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
+            &x,
+        )?;
+        if !w.is_finite() || g.iter().any(|v| !v.is_finite()) {
+            return Err(MaterialError::NotFinite {
+                c,
+                k,
+                eta: [eta.x, eta.y],
+            });
+        }
+        Ok(Evaluation {
+            w,
+            // S_ab = 2 dW/dC_ab; the xy variable stands for both C_12 and C_21.
+            s: Sym2::new(2.0 * g[0], 2.0 * g[1], g[2]),
+            // M_ab = dW/dK_ab; likewise for K_xy.
+            m: Sym2::new(g[3], g[4], 0.5 * g[5]),
+            eta,
+            w_eta: Vec2::new(g[6], g[7]),
+            newton_steps: 0,
+        })
+    }
+
+    /// Relax the shift by Newton's method from `eta0` (warm start) at fixed (C, K).
+    pub fn relax_shift(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta0: Vec2,
+    ) -> Result<(Vec2, usize), MaterialError> {
+        let cc = c.as_array();
+        let kk = k.as_array();
+        let mut eta = eta0;
+        let mut last_residual = f64::INFINITY;
+        for step in 0..MAX_NEWTON {
+            let (w, g, h) = hessian(
+                |e| {
+                    let cs = cc.map(|v| v.into());
+                    let ks = kk.map(|v| v.into());
+                    self.w_at(cs, ks, [e[0], e[1]])
+                },
+                &SVector::<f64, 2>::from([eta.x, eta.y]),
+            )?;
+            let residual = g.norm();
+            last_residual = residual;
+            if !w.is_finite() || !residual.is_finite() {
+                return Err(MaterialError::NotFinite {
+                    c,
+                    k,
+                    eta: [eta.x, eta.y],
+                });
+            }
+            if residual < SHIFT_TOL {
+                return Ok((eta, step));
+            }
+            // Newton step; if the shift Hessian is not positive definite, a gradient step.
+            let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
+            let dir = if h[(0, 0)] > 0.0 && det > 0.0 {
+                let inv =
+                    nalgebra::Matrix2::new(h[(1, 1)], -h[(0, 1)], -h[(1, 0)], h[(0, 0)]) / det;
+                -(inv * g)
+            } else {
+                -g / (h.norm().max(1.0))
+            };
+            // Backtrack on W to keep the step safe far from the minimum.
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..30 {
+                let trial = eta + Vec2::new(dir[0], dir[1]) * t;
+                match self.w_at(cc, kk, [trial.x, trial.y]) {
+                    Ok(wt)
+                        if wt.is_finite() && wt <= w + 1e-4 * t * g.dot(&dir) + 1e-15 * w.abs() =>
+                    {
+                        eta = trial;
+                        accepted = true;
+                        break;
+                    }
+                    _ => t *= 0.5,
+                }
+            }
+            if !accepted {
+                break;
+            }
+        }
+        Err(MaterialError::InnerRelaxation {
+            iterations: MAX_NEWTON,
+            residual: last_residual,
+            c,
+            k,
+        })
+    }
+
+    /// W, S and M with the shift relaxed, warm-started from `eta_guess` (updated in place).
+    pub fn evaluate(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta_guess: &mut Vec2,
+    ) -> Result<Evaluation, MaterialError> {
+        // Fast path: a warm start that is already relaxed costs one gradient evaluation.
+        let e = self.evaluate_at_shift(c, k, *eta_guess)?;
+        if e.w_eta.norm() < SHIFT_TOL {
+            return Ok(e);
+        }
+        let (eta, steps) = self.relax_shift(c, k, *eta_guess)?;
+        *eta_guess = eta;
+        let mut e = self.evaluate_at_shift(c, k, eta)?;
+        e.newton_steps = steps;
+        Ok(e)
+    }
+
+    /// The material tangent with the shift relaxed at `eta` (which must be relaxed):
+    /// H_xx - H_xe H_ee^-1 H_ex over x = (C, K), e = eta.
+    pub fn tangent(&self, c: Sym2, k: Sym2, eta: Vec2) -> Result<Tangent, MaterialError> {
+        let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
+        let (_, _, h) = hessian(
+            |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
+            &x,
+        )?;
+        let hxx: SMatrix<f64, 6, 6> = h.fixed_view::<6, 6>(0, 0).into_owned();
+        let hxe: SMatrix<f64, 6, 2> = h.fixed_view::<6, 2>(0, 6).into_owned();
+        let hee: SMatrix<f64, 2, 2> = h.fixed_view::<2, 2>(6, 6).into_owned();
+        let inv = hee.try_inverse().ok_or(MaterialError::InnerRelaxation {
+            iterations: 0,
+            residual: f64::NAN,
+            c,
+            k,
+        })?;
+        Ok(hxx - hxe * inv * hxe.transpose())
+    }
+}
