@@ -3,5 +3,7 @@
 
 pub mod energy_density;
 pub mod sheet;
+pub mod tension;
+pub mod tube;
 
 pub use energy_density::{EnergyDensity, Evaluation, MaterialError};

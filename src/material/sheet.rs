@@ -164,3 +164,21 @@ impl Sheet {
         })
     }
 }
+
+impl Sheet {
+    /// Bending rigidity D = d^2 W / d kappa^2 (eV) of the flat sheet under cylindrical
+    /// bending, shift relaxed. At kappa = 0 the state is umbilic, so the relaxed tangent is
+    /// taken at kappa = h and 2h and Richardson-extrapolated (D(kappa) = D + O(kappa^2)).
+    pub fn bending_rigidity(&self) -> Result<f64, MaterialError> {
+        let d_at = |kappa: f64| -> Result<f64, MaterialError> {
+            let c = Sym2::identity();
+            let k = Sym2::new(kappa, 0.0, 0.0);
+            let mut eta = Vec2::zeros();
+            self.ed.evaluate(c, k, &mut eta)?;
+            Ok(self.ed.tangent(c, k, eta)?[(3, 3)])
+        };
+        let h = 1e-3;
+        let (d1, d2) = (d_at(h)?, d_at(2.0 * h)?);
+        Ok((4.0 * d1 - d2) / 3.0)
+    }
+}

@@ -1,0 +1,102 @@
+//! Relaxed periodic single-wall tubes as homogeneous states of the energy density.
+//!
+//! The (n, m) wall is the reference sheet with X1 along C_h, rolled up: with circumferential
+//! stretch l1 and axial stretch l2 the radius is R = l1 |C_h| / (2 pi), the metric is
+//! C = diag(l1^2, l2^2) and the curvature K = diag(l1^2 / R, 0) = diag(2 pi l1 / |C_h|, 0).
+//! The exponential Cauchy-Born map is exact on a cylinder, so minimising W over (l1, l2) and
+//! the shift reproduces a relaxed periodic atomistic tube (the periodic box forbids twist, so
+//! C_xy = 0). Newton's method on (l1, l2) uses the relaxed material tangent.
+
+use super::energy_density::{EnergyDensity, MaterialError};
+use crate::lattice::{Chirality, ReferenceLattice};
+use crate::math::{Sym2, Vec2};
+use crate::potential::Rebo;
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RelaxedTube {
+    pub chirality: [u32; 2],
+    pub energy_per_atom_ev: f64,
+    pub radius_a: f64,
+    /// Radius of the unstretched roll-up, |C_h| / (2 pi) with the flat-sheet bond length.
+    pub ideal_radius_a: f64,
+    pub axial_stretch: f64,
+    pub circumferential_stretch: f64,
+    /// Axial length of one translational period of the relaxed tube.
+    pub axial_period_a: f64,
+    pub atoms_per_period: u64,
+    pub inner_shift_a: [f64; 2],
+    /// Strain energy relative to the flat sheet (eV/atom).
+    pub curvature_energy_per_atom_ev: f64,
+    pub newton_steps: usize,
+}
+
+/// Relax the (n, m) tube made of a sheet with reference bond length `a0`.
+pub fn relax_tube(
+    rebo: &Rebo,
+    a0: f64,
+    chirality: Chirality,
+) -> Result<RelaxedTube, MaterialError> {
+    let lattice = ReferenceLattice::new(a0, chirality);
+    let ed = EnergyDensity::new(rebo.clone(), lattice.clone());
+    let kappa0 = 2.0 * std::f64::consts::PI / lattice.circumference();
+    let state = |l: Vec2| {
+        (
+            Sym2::new(l.x * l.x, l.y * l.y, 0.0),
+            Sym2::new(kappa0 * l.x, 0.0, 0.0),
+        )
+    };
+    let mut l = Vec2::new(1.0, 1.0);
+    let mut eta = Vec2::zeros();
+    let mut steps = 0;
+    let mut converged = false;
+    for _ in 0..100 {
+        let (c, k) = state(l);
+        let e = ed.evaluate(c, k, &mut eta)?;
+        let g = Vec2::new(e.s.xx * l.x + e.m.xx * kappa0, e.s.yy * l.y);
+        if g.norm() < 1e-13 {
+            converged = true;
+            break;
+        }
+        let t = ed.tangent(c, k, eta)?;
+        // dx/dl over x = (Cxx, Cyy, Cxy, Kxx, Kyy, Kxy).
+        let mut j = nalgebra::SMatrix::<f64, 6, 2>::zeros();
+        j[(0, 0)] = 2.0 * l.x;
+        j[(3, 0)] = kappa0;
+        j[(1, 1)] = 2.0 * l.y;
+        let h = j.transpose() * t * j + nalgebra::Matrix2::new(e.s.xx, 0.0, 0.0, e.s.yy);
+        let step = h
+            .try_inverse()
+            .map(|hi| -(hi * g))
+            .unwrap_or_else(|| -g * 1e-3);
+        // Keep steps small far from the minimum (stretches near 1).
+        let scale = (0.02 / step.amax()).min(1.0);
+        l += step * scale;
+        steps += 1;
+    }
+    if !converged {
+        return Err(MaterialError::InnerRelaxation {
+            iterations: steps,
+            residual: f64::NAN,
+            c: state(l).0,
+            k: state(l).1,
+        });
+    }
+    let (c, k) = state(l);
+    let e = ed.evaluate(c, k, &mut eta)?;
+    let flat = ed.evaluate(Sym2::identity(), Sym2::zero(), &mut Vec2::zeros())?;
+    let area = lattice.area_per_atom();
+    let ideal_radius = lattice.circumference() / (2.0 * std::f64::consts::PI);
+    Ok(RelaxedTube {
+        chirality: [chirality.n, chirality.m],
+        energy_per_atom_ev: e.w * area,
+        radius_a: l.x * ideal_radius,
+        ideal_radius_a: ideal_radius,
+        axial_stretch: l.y,
+        circumferential_stretch: l.x,
+        axial_period_a: l.y * lattice.axial_period(),
+        atoms_per_period: lattice.atoms_per_period(),
+        inner_shift_a: [eta.x, eta.y],
+        curvature_energy_per_atom_ev: (e.w - flat.w) * area,
+        newton_steps: steps,
+    })
+}
