@@ -146,13 +146,22 @@ mod tests {
         let at = |x: f64, y: f64, z: f64| k.eval(x, y, z);
         assert!((at(1.0, 1.0, 2.0) - 0.7).abs() < 1e-15);
         assert!((at(2.0, 1.0, 2.0) - 0.1).abs() < 1e-15);
-        let h = 1e-6;
-        let dx = (at(1.0 + h, 1.0, 2.0) - at(1.0 - h, 1.0, 2.0)) / (2.0 * h);
-        let dy = (at(1.0, 1.0 + h, 2.0) - at(1.0, 1.0 - h, 2.0)) / (2.0 * h);
-        let dz = (at(1.0, 1.0, 2.0 + h) - at(1.0, 1.0, 2.0 - h)) / (2.0 * h);
-        assert!((dx + 0.3).abs() < 1e-8, "{dx}");
-        assert!((dy - 0.2).abs() < 1e-8, "{dy}");
-        assert!((dz - 0.5).abs() < 1e-8, "{dz}");
+        // Derivatives at the knot by forward-mode AD (the patch is only C1 across knots).
+        use num_dual::{first_derivative, Dual64};
+        let d = |axis: usize| {
+            first_derivative(
+                |t: Dual64| {
+                    let mut p = [Dual64::from(1.0), Dual64::from(1.0), Dual64::from(2.0)];
+                    p[axis] += t;
+                    k.eval(p[0], p[1], p[2])
+                },
+                0.0,
+            )
+            .1
+        };
+        assert!((d(0) + 0.3).abs() < 1e-14);
+        assert!((d(1) - 0.2).abs() < 1e-14);
+        assert!((d(2) - 0.5).abs() < 1e-14);
         // A cubic along x is reproduced exactly by Hermite data taken from it.
         let cubic = |x: f64| 0.2 * x * x * x - x * x + 0.5;
         let dcubic = |x: f64| 0.6 * x * x - 2.0 * x;
