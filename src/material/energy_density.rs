@@ -230,22 +230,62 @@ impl EnergyDensity {
     }
 
     /// W, S and M with the shift relaxed, warm-started from `eta_guess` (updated in place).
+    ///
+    /// A warm start that is already relaxed costs one gradient evaluation. Otherwise the
+    /// shift Hessian is computed once at the guess and chord-Newton steps (each one gradient
+    /// evaluation, which also yields S and M) follow; if they stop contracting, full Newton
+    /// with backtracking takes over.
     pub fn evaluate(
         &self,
         c: Sym2,
         k: Sym2,
         eta_guess: &mut Vec2,
     ) -> Result<Evaluation, MaterialError> {
-        // Fast path: a warm start that is already relaxed costs one gradient evaluation.
-        let e = self.evaluate_at_shift(c, k, *eta_guess)?;
+        let mut e = self.evaluate_at_shift(c, k, *eta_guess)?;
         if e.w_eta.norm() < SHIFT_TOL {
             return Ok(e);
         }
-        let (eta, steps) = self.relax_shift(c, k, *eta_guess)?;
+        if let Some(h_inv) = self.shift_hessian(c, k, *eta_guess)?.and_then(|h| {
+            (h[(0, 0)] > 0.0 && h.determinant() > 0.0)
+                .then(|| h.try_inverse())
+                .flatten()
+        }) {
+            for step in 1..=12 {
+                let previous = e.w_eta.norm();
+                let eta = e.eta - h_inv * e.w_eta;
+                let next = self.evaluate_at_shift(c, k, eta)?;
+                if next.w_eta.norm() >= 0.5 * previous {
+                    break;
+                }
+                e = next;
+                if e.w_eta.norm() < SHIFT_TOL {
+                    e.newton_steps = step;
+                    *eta_guess = e.eta;
+                    return Ok(e);
+                }
+            }
+        }
+        let (eta, steps) = self.relax_shift(c, k, e.eta)?;
         *eta_guess = eta;
         let mut e = self.evaluate_at_shift(c, k, eta)?;
         e.newton_steps = steps;
         Ok(e)
+    }
+
+    /// d^2 W / d eta^2 at fixed (C, K); `None` if it is not finite.
+    fn shift_hessian(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta: Vec2,
+    ) -> Result<Option<nalgebra::Matrix2<f64>>, MaterialError> {
+        let cc = c.as_array();
+        let kk = k.as_array();
+        let (_, _, h) = hessian(
+            |e| self.w_at(cc.map(|v| v.into()), kk.map(|v| v.into()), [e[0], e[1]]),
+            &SVector::<f64, 2>::from([eta.x, eta.y]),
+        )?;
+        Ok(h.iter().all(|v| v.is_finite()).then_some(h))
     }
 
     /// The material tangent with the shift relaxed at `eta` (which must be relaxed):

@@ -173,7 +173,19 @@ impl Rebo {
     ) -> Result<S, TopologyError> {
         self.check_topology(first, second)?;
         let r: [S; 3] = [first[0].norm(), first[1].norm(), first[2].norm()];
-        let w: [S; 3] = [self.weight(r[0]), self.weight(r[1]), self.weight(r[2])];
+        let rjl_all: [[GVec3<S>; 2]; 3] =
+            std::array::from_fn(|m| [second[m][0].sub(&first[m]), second[m][1].sub(&first[m])]);
+        let djl_all: [[S; 2]; 3] =
+            std::array::from_fn(|m| [rjl_all[m][0].norm(), rjl_all[m][1].norm()]);
+        // Fully bonded: every bond below rcmin, so every weight is 1 with zero derivative,
+        // N_ij = N_ji = 2 and N_conj = 9 exactly, and pi^rc and T are the knot constants.
+        let fully_bonded = r.iter().all(|v| v.re() < self.rcmin)
+            && djl_all.iter().flatten().all(|v| v.re() < self.rcmin);
+        let w: [S; 3] = if fully_bonded {
+            [S::one(); 3]
+        } else {
+            [self.weight(r[0]), self.weight(r[1]), self.weight(r[2])]
+        };
         let n_total = w[0] + w[1] + w[2];
         let mut e = S::zero();
         for m in 0..3 {
@@ -182,11 +194,15 @@ impl Rebo {
             let rji = rij.neg();
             // Neighbours k of i (other than j) and l of j (other than i), as bond vectors.
             let rik = [first[k1], first[k2]];
-            let rjl = [second[m][0].sub(&rij), second[m][1].sub(&rij)];
+            let rjl = rjl_all[m];
             let dik = [r[k1], r[k2]];
-            let djl = [rjl[0].norm(), rjl[1].norm()];
+            let djl = djl_all[m];
             let wik = [w[k1], w[k2]];
-            let wjl = [self.weight(djl[0]), self.weight(djl[1])];
+            let wjl = if fully_bonded {
+                [S::one(); 2]
+            } else {
+                [self.weight(djl[0]), self.weight(djl[1])]
+            };
             let cos_jik = [
                 rij.dot(&rik[0]) / (r[m] * dik[0]),
                 rij.dot(&rik[1]) / (r[m] * dik[1]),
@@ -199,20 +215,29 @@ impl Rebo {
             let sum_ji = wjl[0] * self.angle(cos_ijl[0]) + wjl[1] * self.angle(cos_ijl[1]);
             let p_ij = (sum_ij + 1.0).sqrt().recip();
             let p_ji = (sum_ji + 1.0).sqrt().recip();
-            // Coordinations excluding the partner; the conjugation number.
-            let n_ij = wik[0] + wik[1];
-            let n_ji = wjl[0] + wjl[1];
-            let conj = |wa: &[S; 2]| -> S {
-                // N_ki = N_k - w_ik with N_k = n_total (homogeneous lattice).
-                wa.iter()
-                    .map(|&wk| wk * switch(n_total - wk, self.nmin, self.nmax))
-                    .fold(S::zero(), |a, b| a + b)
+            let (pi_rc, t) = if fully_bonded {
+                (
+                    S::from(self.pi_cc.f[2][2][9]),
+                    S::from(self.t_cc.f[2][2][9]),
+                )
+            } else {
+                // Coordinations excluding the partner; the conjugation number.
+                let n_ij = wik[0] + wik[1];
+                let n_ji = wjl[0] + wjl[1];
+                let conj = |wa: &[S; 2]| -> S {
+                    // N_ki = N_k - w_ik with N_k = n_total (homogeneous lattice).
+                    wa.iter()
+                        .map(|&wk| wk * switch(n_total - wk, self.nmin, self.nmax))
+                        .fold(S::zero(), |a, b| a + b)
+                };
+                let ci = conj(&wik);
+                let cj = conj(&wjl);
+                let n_conj = ci * ci + cj * cj + 1.0;
+                (
+                    self.pi_cc.eval(n_ij, n_ji, n_conj),
+                    self.t_cc.eval(n_ij, n_ji, n_conj),
+                )
             };
-            let ci = conj(&wik);
-            let cj = conj(&wjl);
-            let n_conj = ci * ci + cj * cj + 1.0;
-            let pi_rc = self.pi_cc.eval(n_ij, n_ji, n_conj);
-            let t = self.t_cc.eval(n_ij, n_ji, n_conj);
             let mut dihedral = S::zero();
             if t.re() != 0.0 {
                 for a in 0..2 {
