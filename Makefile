@@ -17,6 +17,9 @@ VENV_STAMP := $(VENV)/.cntqc-$(shell sha256sum $(REQS) | cut -c1-16)
 CNTQC := $(CARGO_TARGET_DIR)/release/cntqc
 JOBS ?= $(shell nproc)
 export CNTQC_LMP := $(LMP)
+# The Rust core reads CH.rebo from the installed LAMMPS in $(CNTQC_CACHE)/venv.
+export CNTQC_CACHE
+export CNTQC_VENV := $(VENV)
 export PYTHONPATH := $(CURDIR)/calibration
 
 .PHONY: setup venv build calibrate fit table test test-rust test-physics test-python \
@@ -53,11 +56,11 @@ table: build
 
 test: test-rust test-python
 
-test-rust:
+test-rust: venv
 	cargo test --release --locked
 
 # The physics alone, without the polars/plotters output layer: fast edit-test loop.
-test-physics:
+test-physics: venv
 	cargo test --release --locked --no-default-features
 
 test-python: venv
@@ -67,8 +70,8 @@ test-python: venv
 fixtures: venv
 	$(PY) -m cntqc_calib.fixtures --out tests/fixtures/lammps
 
-bench:
-	cargo bench --locked
+bench: venv
+	cargo bench --locked --no-default-features
 
 fmt:
 	cargo fmt

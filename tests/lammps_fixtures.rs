@@ -59,6 +59,7 @@ fn finite_strains_match_lammps_with_relaxed_and_frozen_shift() {
         let sheet = Sheet::new(rebo(cutoff)).unwrap();
         let states = f["states"].as_array().expect("states");
         assert!(states.len() >= 6);
+        let (mut max_de, mut max_ds) = (0.0f64, 0.0f64);
         for s in states {
             let strain = [num(s, "exx"), num(s, "eyy"), num(s, "gxy")];
             let label = s["label"].as_str().unwrap_or("?");
@@ -72,6 +73,7 @@ fn finite_strains_match_lammps_with_relaxed_and_frozen_shift() {
                     de.abs() < 1e-7,
                     "{cutoff:?} {label} relax={relax}: dE = {de:e} eV/atom"
                 );
+                max_de = max_de.max(de.abs());
                 let sref = &s[skey];
                 for (i, c) in ["xx", "yy", "xy"].iter().enumerate() {
                     let d = st.stress_n_per_m[i] - num(sref, c);
@@ -79,9 +81,14 @@ fn finite_strains_match_lammps_with_relaxed_and_frozen_shift() {
                         d.abs() < 1e-5,
                         "{cutoff:?} {label} relax={relax} sigma_{c}: {d:e} N/m"
                     );
+                    max_ds = max_ds.max(d.abs());
                 }
             }
         }
+        eprintln!(
+            "{cutoff:?}: {} strain states, max |dE| = {max_de:.1e} eV/atom, max |d sigma| = {max_ds:.1e} N/m",
+            states.len()
+        );
     }
 }
 
@@ -101,6 +108,10 @@ fn small_strain_moduli_match_lammps() {
                 (m.poisson, "poisson"),
             ] {
                 let rel = mine / num(r, name) - 1.0;
+                eprintln!(
+                    "{cutoff:?} {key} {name}: {mine:.6} vs LAMMPS {:.6} ({rel:.1e})",
+                    num(r, name)
+                );
                 assert!(
                     rel.abs() < 3e-3,
                     "{cutoff:?} {key} {name}: {mine} vs {} ({rel:e})",
@@ -119,6 +130,7 @@ fn relaxed_tubes_match_lammps() {
         let sheet = Sheet::new(r.clone()).unwrap();
         let tubes = f["tubes"].as_array().expect("tubes");
         assert!(tubes.len() >= 6);
+        let (mut max_de, mut max_dr) = (0.0f64, 0.0f64);
         for t in tubes {
             let (n, m) = (num(t, "n") as u32, num(t, "m") as u32);
             let mine = relax_tube(&r, sheet.a0(), Chirality::new(n, m)).unwrap();
@@ -131,7 +143,13 @@ fn relaxed_tubes_match_lammps() {
                 dl.abs() < 1e-6,
                 "{cutoff:?} ({n},{m}): d axial stretch = {dl:e}"
             );
+            max_de = max_de.max(de.abs());
+            max_dr = max_dr.max(dr.abs());
         }
+        eprintln!(
+            "{cutoff:?}: {} tubes, max |dE| = {max_de:.1e} eV/atom, max |dR| = {max_dr:.1e} A",
+            tubes.len()
+        );
     }
 }
 
@@ -182,6 +200,13 @@ fn uniaxial_tension_matches_lammps_along_the_path_and_at_the_peak() {
                 let rs = c.peak_stress_n_per_m / num(peak, "stress_n_per_m") - 1.0;
                 let re = c.peak_strain / num(peak, "stress_strain") - 1.0;
                 assert!(rs.abs() < 1e-3, "{cutoff:?} {key} peak stress: {rs:e}");
+                eprintln!(
+                    "{cutoff:?} {key}: peak {:.6} N/m at {:.6} (LAMMPS {:.6} at {:.6}), rel {rs:.1e}",
+                    c.peak_stress_n_per_m,
+                    c.peak_strain,
+                    num(peak, "stress_n_per_m"),
+                    num(peak, "stress_strain")
+                );
                 assert!(re.abs() < 1e-3, "{cutoff:?} {key} peak strain: {re:e}");
             }
         }

@@ -379,17 +379,20 @@ impl NumberStream<'_> {
 }
 
 /// The CH.rebo of the installed LAMMPS: `$CNTQC_REBO_FILE` if set, else the file inside the
-/// project's Python environment (`make venv`).
+/// project's Python environment (`make venv`): `$CNTQC_VENV`, default
+/// `$CNTQC_CACHE/venv`, default `~/.cache/cntqc/venv`.
 pub fn default_rebo_path() -> Result<PathBuf, String> {
     if let Ok(p) = std::env::var("CNTQC_REBO_FILE") {
         return Ok(PathBuf::from(p));
     }
-    let cache = std::env::var("CNTQC_CACHE")
-        .map(PathBuf::from)
-        .or_else(|_| std::env::var("HOME").map(|h| PathBuf::from(h).join(".cache").join("cntqc")));
-    if let Ok(cache) = cache {
-        let lib = cache.join("venv").join("lib");
-        if let Ok(entries) = std::fs::read_dir(&lib) {
+    let venv = std::env::var("CNTQC_VENV").map(PathBuf::from).or_else(|_| {
+        std::env::var("CNTQC_CACHE")
+            .map(PathBuf::from)
+            .or_else(|_| std::env::var("HOME").map(|h| PathBuf::from(h).join(".cache/cntqc")))
+            .map(|c| c.join("venv"))
+    });
+    if let Ok(venv) = &venv {
+        if let Ok(entries) = std::fs::read_dir(venv.join("lib")) {
             for e in entries.flatten() {
                 let p = e
                     .path()
@@ -400,9 +403,10 @@ pub fn default_rebo_path() -> Result<PathBuf, String> {
             }
         }
     }
-    Err(
-        "CH.rebo of the installed LAMMPS not found. Fix: run `make venv` (installs the pinned \
-         PyPI lammps package), or set CNTQC_REBO_FILE=/path/to/CH.rebo"
-            .into(),
-    )
+    Err(format!(
+        "CH.rebo of the installed LAMMPS not found (looked in {}). Fix: run `make venv` \
+         (installs the pinned PyPI lammps package), or set CNTQC_REBO_FILE=/path/to/CH.rebo",
+        venv.map(|v| v.display().to_string())
+            .unwrap_or_else(|_| "no environment: HOME unset".into())
+    ))
 }
