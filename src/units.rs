@@ -10,3 +10,5 @@ pub const NM_PER_A: f64 = 0.1;
 pub const NN_PER_EV_PER_A: f64 = 1.602_176_634;
 /// 1 eV/A^2 in N/m (J/m^2).
 pub const N_PER_M_PER_EV_PER_A2: f64 = 16.021_766_34;
+/// 1 eV/rad^2 in aJ/rad^2.
+pub const AJ_PER_RAD2_PER_EV_PER_RAD2: f64 = AJ_PER_EV;
