@@ -511,7 +511,8 @@ pub fn fit_bridge(
 /// Compare the `force_drops` stage one reported with the large drops found here; a reported
 /// drop may name either end of its increment.
 fn check_reported_drops(record: &Record, found: &[ForceDrop], warnings: &mut Vec<String>) {
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(1.0);
+    // Stage one may round displacements differently in the CSV and the JSON.
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6;
     let matched = |s: f64| {
         found
             .iter()

@@ -503,6 +503,22 @@ mod tests {
     use super::*;
 
     #[test]
+    fn failed_atomic_write_leaves_nothing_behind() {
+        let dir = std::env::temp_dir().join(format!("cntqc-params-{}", std::process::id()));
+        let target = dir.join("bridge_params.json");
+        // A directory where the file should go: the rename fails.
+        std::fs::create_dir_all(target.join("occupied")).unwrap();
+        let e = write_file_atomic(&target, b"{}").unwrap_err();
+        assert!(e.to_string().contains("nothing was written"), "{e}");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("bridge_params.json")]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn iso_dates() {
         assert_eq!(iso8601_utc(0), "1970-01-01T00:00:00Z");
         assert_eq!(iso8601_utc(951_782_400), "2000-02-29T00:00:00Z");

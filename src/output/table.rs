@@ -7,7 +7,7 @@
 use crate::calibration::params::{BridgeParams, BridgeParamsFile};
 use crate::calibration::table1::{self, Table1Row};
 use crate::calibration::BridgeType;
-use crate::units::{AJ_PER_NM2_PER_EV_PER_A2, AJ_PER_RAD2_PER_EV_PER_RAD2, NM_PER_A};
+use crate::units::{AJ_PER_EV, AJ_PER_NM2_PER_EV_PER_A2, AJ_PER_RAD2_PER_EV_PER_RAD2, NM_PER_A};
 use polars::prelude::*;
 
 /// The comparison and what it was made from.
@@ -79,7 +79,7 @@ pub const COLUMNS: [&str; 22] = [
     "r_cut_resolution_nm",
     "r_cut_table1_nm",
     "r_cut_rel_diff",
-    "pull_rms_residual_ev",
+    "pull_rms_residual_aj",
 ];
 
 /// One row before it becomes columns.
@@ -144,7 +144,7 @@ pub fn comparison(
         num(c18, |r| r.fit.r_cut_resolution_nm),
         num(c19, |r| r.paper.r_cut_nm),
         num(c20, |r| rel_diff(r.fit.r_cut_nm, r.paper.r_cut_nm)),
-        num(c21, |r| r.params.pull_fit.rms_residual_ev),
+        num(c21, |r| r.params.pull_fit.rms_residual_ev * AJ_PER_EV),
     ];
     let frame = DataFrame::new(rows.len(), columns)?;
     Ok(ComparisonTable {
