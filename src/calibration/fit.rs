@@ -963,6 +963,23 @@ mod tests {
     }
 
     #[test]
+    fn plain_curvature_exceeds_the_pre_stretched_k_r_on_a_zero_slope_curve() {
+        // A Morse-like curve starts with zero slope like an atomistic one; the pre-stretched
+        // law starts with slope k_r (d - r_0), so its k_r is smaller than the curvature at
+        // s = 0 (the factor-3 trap of PHYSICS.md section 3).
+        let (depth, a) = (6.0, 1.1);
+        let pts = curve(|s| depth * (1.0 - (-a * s).exp()).powi(2), 0.05, 36);
+        let pull = fit_pull(&selection(pts.clone()), GAP, 0.45, &FitOptions::default()).unwrap();
+        let plain = fit_plain_curvature(&pts, 5).unwrap();
+        // The quadratic over s <= 0.2 A sees the cubic term: below 2 depth a^2, still large.
+        assert!(plain.k_r_ev_per_a2 > 0.6 * 2.0 * depth * a * a, "{plain:?}");
+        assert!(
+            plain.k_r_ev_per_a2 > 2.0 * pull.k_r_ev_per_a2,
+            "{plain:?} {pull:?}"
+        );
+    }
+
+    #[test]
     fn pulling_curve_inconsistent_with_e_pre_is_an_error() {
         // A stiff curve with a tiny E_pre forces r_0 towards d.
         let sel = selection(curve(|s| 50.0 * s * s, 0.05, 10));
