@@ -226,11 +226,8 @@ pub enum CurveFitError {
 pub enum FitError {
     #[error(transparent)]
     Records(#[from] RecordsError),
-    #[error("{}: {source}", path.display())]
-    Curve {
-        path: PathBuf,
-        source: CurveFitError,
-    },
+    #[error("{}: {cause}", path.display())]
+    Curve { path: PathBuf, cause: CurveFitError },
     #[error("{} and {}: `{field}` differs ({pull} vs {shear}); pulling and shearing must be run on the same built tube with the same potential. Fix: {RERUN_STAGE_ONE} for this bridge type", pull_path.display(), shear_path.display())]
     Mismatch {
         pull_path: PathBuf,
@@ -455,13 +452,13 @@ pub fn fit_bridge(
         ));
     }
 
-    let in_pull = |source| FitError::Curve {
+    let in_pull = |cause| FitError::Curve {
         path: pull.csv_path.clone(),
-        source,
+        cause,
     };
-    let in_shear = |source| FitError::Curve {
+    let in_shear = |cause| FitError::Curve {
         path: shear.csv_path.clone(),
-        source,
+        cause,
     };
     let pull_drops = force_drops(&pull.increments);
     let shear_drops = force_drops(&shear.increments);

@@ -300,9 +300,9 @@ impl BridgeParamsFile {
 
     /// Read and check a parameter file.
     pub fn load(path: &Path) -> Result<Self, ParamsError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamsError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| ParamsError::Io {
             path: path.to_owned(),
-            source,
+            cause,
         })?;
         let file: Self = serde_json::from_str(&text).map_err(|e| ParamsError::Json {
             path: path.to_owned(),
@@ -409,9 +409,9 @@ impl BridgeParamsFile {
 
 /// Write `bytes` to `path` via a temporary sibling file and a rename.
 pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), ParamsError> {
-    let io = |source| ParamsError::Write {
+    let io = |cause| ParamsError::Write {
         path: path.to_owned(),
-        source,
+        cause,
     };
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
@@ -437,10 +437,10 @@ pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), ParamsError> {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ParamsError {
-    #[error("{}: cannot read ({source}). Fix: run `cntqc fit` to create it, or pass `--params FILE`", path.display())]
+    #[error("{}: cannot read ({cause}). Fix: run `cntqc fit` to create it, or pass `--params FILE`", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{}:{line}:{column}: not a valid bridge parameter file ({message}). Fix: regenerate it with `cntqc fit`; the file is written by cntqc and not meant to be edited", path.display())]
     Json {
@@ -455,10 +455,10 @@ pub enum ParamsError {
         field: String,
         problem: String,
     },
-    #[error("{}: cannot write ({source}); nothing was written. Fix: check that the directory is writable, or pass `--out FILE`", path.display())]
+    #[error("{}: cannot write ({cause}); nothing was written. Fix: check that the directory is writable, or pass `--out FILE`", path.display())]
     Write {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 

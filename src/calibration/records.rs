@@ -100,11 +100,8 @@ pub struct Record {
 /// column where there is one) and says how to fix it.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordsError {
-    #[error("records directory {} does not exist or is not readable ({source}). Fix: {RERUN_STAGE_ONE}, or pass `--records DIR`", dir.display())]
-    NoDirectory {
-        dir: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("records directory {} does not exist or is not readable ({cause}). Fix: {RERUN_STAGE_ONE}, or pass `--records DIR`", dir.display())]
+    NoDirectory { dir: PathBuf, cause: std::io::Error },
     #[error("no calibration records (`<bridge>_<pull|shear>.csv` + `.json` for bridge types {}) in {}. Fix: {RERUN_STAGE_ONE}, or pass `--records DIR`", known_ids(), dir.display())]
     NoRecords { dir: PathBuf },
     #[error("{}: missing, but {} exists for the same bridge type. Fix: {RERUN_STAGE_ONE} for bridge `{bridge}` (it writes both modes, CSV and JSON)", path.display(), present.display())]
@@ -113,10 +110,10 @@ pub enum RecordsError {
         present: PathBuf,
         bridge: BridgeType,
     },
-    #[error("{}: cannot read ({source}). Fix: check the file's permissions, or {RERUN_STAGE_ONE}", path.display())]
+    #[error("{}: cannot read ({cause}). Fix: check the file's permissions, or {RERUN_STAGE_ONE}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{}: not valid UTF-8 text. Fix: {RERUN_STAGE_ONE}", path.display())]
     NotText { path: PathBuf },
@@ -189,16 +186,16 @@ pub fn stem(bridge: BridgeType, mode: Mode) -> String {
 /// Bridge types with at least one record file in `dir`, and the names of `*_pull.*` /
 /// `*_shear.*` files whose bridge type is unknown (returned so the caller can mention them).
 pub fn discover(dir: &Path) -> Result<(Vec<BridgeType>, Vec<String>), RecordsError> {
-    let entries = std::fs::read_dir(dir).map_err(|source| RecordsError::NoDirectory {
+    let entries = std::fs::read_dir(dir).map_err(|cause| RecordsError::NoDirectory {
         dir: dir.to_owned(),
-        source,
+        cause,
     })?;
     let mut found = Vec::new();
     let mut unknown = Vec::new();
     for entry in entries {
-        let entry = entry.map_err(|source| RecordsError::NoDirectory {
+        let entry = entry.map_err(|cause| RecordsError::NoDirectory {
             dir: dir.to_owned(),
-            source,
+            cause,
         })?;
         let name = entry.file_name().to_string_lossy().into_owned();
         let Some(stem) = name
@@ -327,9 +324,9 @@ fn check_against_metadata(
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, RecordsError> {
-    std::fs::read(path).map_err(|source| RecordsError::Io {
+    std::fs::read(path).map_err(|cause| RecordsError::Io {
         path: path.to_owned(),
-        source,
+        cause,
     })
 }
 

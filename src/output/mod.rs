@@ -35,14 +35,14 @@ pub fn render(table: &table::ComparisonTable, format: Format) -> Result<String, 
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("building the table failed: {0}")]
+    #[error(transparent)]
     Polars(#[from] polars::error::PolarsError),
     #[error("{}: cannot draw the plot ({message}). Fix: check that the directory is writable, or pass `--plots DIR` / `--no-plots`", path.display())]
     Plot { path: PathBuf, message: String },
-    #[error("{}: cannot create the plot directory ({source}). Fix: pass a writable `--plots DIR`, or `--no-plots`", path.display())]
+    #[error("{}: cannot create the plot directory ({cause}). Fix: pass a writable `--plots DIR`, or `--no-plots`", path.display())]
     PlotDir {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("the bundled font assets/fonts/DejaVuSans.ttf could not be loaded")]
     Font,

@@ -33,9 +33,9 @@ pub fn register_font() -> Result<(), OutputError> {
 /// Write the plots of every bridge type into `dir`; returns the files written.
 pub fn write_all(dir: &Path, fits: &[BridgeFit]) -> Result<Vec<PathBuf>, OutputError> {
     register_font()?;
-    std::fs::create_dir_all(dir).map_err(|source| OutputError::PlotDir {
+    std::fs::create_dir_all(dir).map_err(|cause| OutputError::PlotDir {
         path: dir.to_owned(),
-        source,
+        cause,
     })?;
     let mut written = Vec::new();
     for fit in fits {
