@@ -30,6 +30,12 @@ enum Command {
 
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Plots use the bundled font only: register it before anything draws.
+    #[cfg(feature = "tables")]
+    if let Err(e) = cntqc::output::plots::register_font() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Material(a) => material::run(a),
         Command::Fit(a) => fit::run(a),

@@ -172,6 +172,34 @@ fn vertical(
     Ok(())
 }
 
+/// Dashed verticals at the pulling force drops: black for the one that defines r_cut.
+fn mark_drops(chart: &mut Chart, fit: &BridgeFit, y: &std::ops::Range<f64>) -> DrawResult {
+    for (i, d) in fit.pull_drops.iter().enumerate() {
+        let defining = i == fit.cutoff.defining_drop;
+        let what = if d.bridge_bond_broke {
+            "bridge bond breaks"
+        } else {
+            "wall bond tears"
+        };
+        vertical(
+            chart,
+            d.midpoint_a(),
+            y,
+            if defining { BLACK } else { MAGENTA },
+            Some(format!(
+                "force drop at s = {:.3} A ({what}{})",
+                d.midpoint_a(),
+                if defining {
+                    ", defines r_cut = d + s"
+                } else {
+                    ""
+                }
+            )),
+        )?;
+    }
+    Ok(())
+}
+
 fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
     let rec = &fit.pull;
     let law = fit.law();
@@ -234,13 +262,7 @@ fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
         ))
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREEN.stroke_width(2)));
     draw_points(&mut chart, &energy)?;
-    vertical(
-        &mut chart,
-        s_cut,
-        &y,
-        BLACK,
-        Some(format!("break: r_cut - d = {s_cut:.4} A")),
-    )?;
+    mark_drops(&mut chart, fit, &y)?;
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
@@ -271,25 +293,7 @@ fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
         .label("fit: k_r (d+s-r_0)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
     draw_points(&mut chart, &force)?;
-    for (i, d) in fit.pull_drops.iter().enumerate() {
-        let defining = i == fit.cutoff.defining_drop;
-        let what = if d.bridge_bond_broke {
-            "bridge bond breaks"
-        } else {
-            "wall bond tears"
-        };
-        vertical(
-            &mut chart,
-            d.midpoint_a(),
-            &yf,
-            if defining { BLACK } else { MAGENTA },
-            Some(format!(
-                "force drop at s = {:.3} A ({what}{})",
-                d.midpoint_a(),
-                if defining { ", defines r_cut" } else { "" }
-            )),
-        )?;
-    }
+    mark_drops(&mut chart, fit, &yf)?;
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)

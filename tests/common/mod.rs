@@ -81,10 +81,12 @@ impl Synthetic {
     }
 
     pub fn sp2(bridge: &'static str) -> Self {
+        // The two orientations get different laws so that no result can be swapped unnoticed.
+        let perpendicular = bridge == "sp2_perpendicular";
         let law = BridgeLaw {
-            r0_a: 2.78,
-            k_r_ev_per_a2: 2.16,
-            k_theta_ev_per_rad2: 15.85,
+            r0_a: if perpendicular { 2.76 } else { 2.78 },
+            k_r_ev_per_a2: if perpendicular { 2.05 } else { 2.16 },
+            k_theta_ev_per_rad2: if perpendicular { 16.4 } else { 15.85 },
             r_cut_a: 0.0,
         };
         let mut s = Self {
