@@ -282,6 +282,7 @@ pub fn write_all(dir: &Path) -> Vec<Synthetic> {
 /// |a / b - 1|.
 pub fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
+}
 
 // ---- constitutive-core helpers ----
 
