@@ -29,7 +29,9 @@ setup: venv build
 
 venv: $(VENV_STAMP)
 
-$(VENV_STAMP): $(REQS)
+# The stamp name carries the requirements hash, so a changed pin makes a new stamp; file
+# times are not used (a fresh clone must not rebuild a matching environment).
+$(VENV_STAMP):
 	@echo "==> creating Python environment in $(VENV)"
 	@command -v python3 >/dev/null || { echo "error: python3 not found; install Python >= 3.10" >&2; exit 1; }
 	rm -rf $(VENV)
