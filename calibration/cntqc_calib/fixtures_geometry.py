@@ -128,6 +128,11 @@ def check_homogeneous_state(sheet: Sheet, F: np.ndarray) -> dict:
             f"second neighbours at {second.min():.4f} A are inside the {CUTOFF_A} A cutoff: "
             "the state leaves the three-neighbour regime; use a smaller compression"
         )
+    if first.max() >= STOCK_RCMIN_A:
+        raise ValueError(
+            f"a bond of {first.max():.4f} A reaches the stock switching zone (>= {STOCK_RCMIN_A} A): "
+            "the state would differ between the cutoffs; use a smaller strain"
+        )
     if period <= MIN_PERIOD_A:
         raise ValueError(
             f"shortest period of the deformed supercell {period:.3f} A <= {MIN_PERIOD_A} A: "

@@ -9,7 +9,7 @@ from .fixtures_common import (
     ETOL, EV_PER_A2_TO_N_PER_M, FTOL_EV_PER_A, Context, SheetReference, log, stress_2d,
 )
 from .fixtures_geometry import (
-    SQRT3, bond_lengths, bond_vectors_a, check_homogeneous_state, deformation_gradient,
+    SQRT3, STOCK_RCMIN_A, bond_lengths, bond_vectors_a, check_homogeneous_state, deformation_gradient,
     inner_shift, read_dump, sheet_supercell, write_lammps_data,
 )
 from .fixtures_lmp import run_deck
@@ -169,6 +169,8 @@ def evaluate_state(ctx: Context, cutoff: str, exx: float, eyy: float, gxy: float
         if len(measured) == 3 * ref.sheet.n_atoms // 2 else float("inf")
     if not mismatch < 1e-8:
         raise RuntimeError(f"state {tag}: relaxed bonds do not follow F (A_m + eta) ({mismatch})")
+    if predicted.max() >= STOCK_RCMIN_A:
+        raise RuntimeError(f"state {tag}: a relaxed bond reaches the stock switching zone")
     out["inner_shift_relaxed_a"] = eta.tolist()
     out["inner_shift_spread_a"] = spread
     out["bond_lengths_frozen_a"] = geometry["bond_lengths_a"]
