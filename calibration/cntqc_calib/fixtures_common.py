@@ -77,7 +77,10 @@ class Context:
         d.mkdir(parents=True, exist_ok=True)
         return d
 
-    def provenance(self, cutoff: str, decks: list[str], results: list[DeckResult]) -> dict:
+    def provenance(
+        self, cutoff: str, decks: list[str], results: list[DeckResult], fmax_reached: float
+    ) -> dict:
+        """`fmax_reached`: the largest final force component (eV/A) over the fixture's records."""
         pot = self.potential(cutoff)
         mins = [m for r in results for m in r.minimisations]
         criteria: dict[str, int] = {}
@@ -109,6 +112,7 @@ class Context:
                 "minimize_calls": len(mins),
                 "stopping_criteria": criteria,
                 "max_iterations_in_one_call": max((m["iterations"] for m in mins), default=0),
+                "fmax_reached_ev_per_a": fmax_reached,
             },
         }
 

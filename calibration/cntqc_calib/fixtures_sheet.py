@@ -108,7 +108,7 @@ def sheet_fixture(ctx: Context, cutoff: str) -> dict:
             "stress_residual_n_per_m": _stress(v, "", ref.lz_a),
             "fmax_ev_per_a": v["fmax_ev_per_a"],
         },
-        "provenance": ctx.provenance(cutoff, [RELAX_DECK], [ref.relax]),
+        "provenance": ctx.provenance(cutoff, [RELAX_DECK], [ref.relax], v["fmax_ev_per_a"]),
     }
 
 
@@ -206,7 +206,8 @@ def strains_fixture(ctx: Context, cutoff: str) -> dict:
         },
         "conventions": CONVENTIONS,
         "states": states,
-        "provenance": ctx.provenance(cutoff, [RELAX_DECK, STATE_DECK], results),
+        "provenance": ctx.provenance(cutoff, [RELAX_DECK, STATE_DECK], results,
+                                     max(s["fmax_relaxed_ev_per_a"] for s in states)),
     }
 
 
@@ -324,5 +325,6 @@ def moduli_fixture(ctx: Context, cutoff: str) -> dict:
         "relaxed": out["relaxed"],
         "frozen": out["frozen"],
         "states": states,
-        "provenance": ctx.provenance(cutoff, [RELAX_DECK, STATE_DECK], results),
+        "provenance": ctx.provenance(cutoff, [RELAX_DECK, STATE_DECK], results,
+                                     max(s["fmax_relaxed_ev_per_a"] for s in states)),
     }

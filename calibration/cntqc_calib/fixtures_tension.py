@@ -291,5 +291,7 @@ def tension_fixture(ctx: Context, cutoff: str) -> dict:
         },
         "x_zigzag": dirs["x_zigzag"],
         "y_armchair": dirs["y_armchair"],
-        "provenance": ctx.provenance(cutoff, [TENSION_DECK], results),
+        "provenance": ctx.provenance(
+            cutoff, [TENSION_DECK], results,
+            max(s["fmax_ev_per_a"] for r in dirs.values() for s in r["steps"] if s["homogeneous"])),
     }

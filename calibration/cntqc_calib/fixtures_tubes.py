@@ -135,5 +135,6 @@ def tubes_fixture(ctx: Context, cutoff: str) -> dict:
             "strain_energy_per_atom_ev": "energy_per_atom_ev minus the relaxed flat sheet's",
         },
         "tubes": tubes,
-        "provenance": ctx.provenance(cutoff, [TUBE_DECK], results),
+        "provenance": ctx.provenance(cutoff, [TUBE_DECK], results,
+                                     max(t["residual"]["fmax_ev_per_a"] for t in tubes)),
     }

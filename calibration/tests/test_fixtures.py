@@ -189,6 +189,7 @@ def test_provenance(stem, cutoff):
     assert len(prov["potential_sha256"]) == 64 and len(prov["potential_source_sha256"]) == 64
     assert (prov["potential_sha256"] == prov["potential_source_sha256"]) == (cutoff == "stock")
     assert prov["minimiser"]["ftol_ev_per_a"] <= 1e-10 and prov["minimiser"]["etol"] == 0
+    assert prov["minimiser"]["fmax_reached_ev_per_a"] < 1e-8
     assert "cntqc_calib.fixtures" in prov["generator_command"]
     assert all(k.startswith("fixture_") and k.endswith(".lmp") for k in prov["decks"])
 
