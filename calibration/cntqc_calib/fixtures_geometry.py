@@ -262,3 +262,12 @@ def read_dump(path: Path) -> dict:
         "origin": (xlo, ylo, zlo),
         "columns": {c: data[:, k] for k, c in enumerate(cols)},
     }
+
+
+def dump_configuration(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 3) of a sheet dump, in-plane relative to the box origin, and the rows of
+    its in-plane periodic cell [[lx, 0], [xy, ly]]."""
+    d = read_dump(path)
+    c = d["columns"]
+    xyz = np.c_[c["x"] - d["origin"][0], c["y"] - d["origin"][1], c["z"]]
+    return xyz, np.array([[d["lx"], 0.0], [d["xy"], d["ly"]]])

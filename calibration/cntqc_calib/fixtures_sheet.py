@@ -10,7 +10,7 @@ from .fixtures_common import (
 )
 from .fixtures_geometry import (
     SQRT3, STOCK_RCMIN_A, bond_lengths, bond_vectors_a, check_homogeneous_state, deformation_gradient,
-    inner_shift, read_dump, sheet_supercell, write_lammps_data,
+    dump_configuration, inner_shift, sheet_supercell, write_lammps_data,
 )
 from .fixtures_lmp import run_deck
 
@@ -82,10 +82,7 @@ def relax_sheet(ctx: Context, cutoff: str) -> SheetReference:
 def sheet_fixture(ctx: Context, cutoff: str) -> dict:
     ref = ctx.sheet_reference(cutoff)
     v = ref.relax.values
-    dump = read_dump(ref.relax.log.parent / "relaxed.dump")
-    pos = np.c_[dump["columns"]["x"], dump["columns"]["y"], dump["columns"]["z"]]
-    box = np.array([[dump["lx"], 0.0], [dump["xy"], dump["ly"]]])
-    bonds = bond_lengths(pos, box, 1.8)
+    bonds = bond_lengths(*dump_configuration(ref.relax.log.parent / "relaxed.dump"), 1.8)
     a0 = ref.sheet.a0
     if len(bonds) != 3 * ref.sheet.n_atoms // 2:
         raise RuntimeError(f"relaxed sheet has {len(bonds)} bonds, expected {3 * ref.sheet.n_atoms // 2}")
@@ -157,18 +154,14 @@ def evaluate_state(ctx: Context, cutoff: str, exx: float, eyy: float, gxy: float
         out[f"pressure_{kind}_bar"] = {c: v[f"{kind}.p{c}_bar"] for c in ("xx", "yy", "xy")}
         out[f"pe_atom_spread_{kind}_ev"] = v[f"{kind}.pe_atom_max_ev"] - v[f"{kind}.pe_atom_min_ev"]
     out["fmax_relaxed_ev_per_a"] = v["relaxed.fmax_ev_per_a"]
-    dump = read_dump(d / f"{tag}.dump.relaxed")
-    pos = np.c_[dump["columns"]["x"], dump["columns"]["y"], dump["columns"]["z"]]
-    pos[:, 0] -= dump["origin"][0]
-    pos[:, 1] -= dump["origin"][1]
-    box = np.array([[dump["lx"], 0.0], [dump["xy"], dump["ly"]]])
+    pos, box = dump_configuration(d / f"{tag}.dump.relaxed")
     eta, spread = inner_shift(ref.sheet.positions, pos, ref.sheet.sublattice, F, box)
-    measured = bond_lengths(pos, box, 1.9)
     predicted = np.linalg.norm((bond_vectors_a(ref.sheet.a0) + eta) @ F.T, axis=1)
-    mismatch = float(np.abs(np.sort(np.repeat(predicted, ref.sheet.n_atoms // 2)) - measured).max()) \
-        if len(measured) == 3 * ref.sheet.n_atoms // 2 else float("inf")
-    if not mismatch < 1e-8:
-        raise RuntimeError(f"state {tag}: relaxed bonds do not follow F (A_m + eta) ({mismatch})")
+    # every bond family holds n_atoms / 2 bonds
+    expected = np.sort(np.repeat(predicted, ref.sheet.n_atoms // 2))
+    measured = bond_lengths(pos, box, 1.9)
+    if len(measured) != len(expected) or np.abs(measured - expected).max() > 1e-8:
+        raise RuntimeError(f"state {tag}: the relaxed bonds are not F (A_m + eta)")
     if predicted.max() >= STOCK_RCMIN_A:
         raise RuntimeError(f"state {tag}: a relaxed bond reaches the stock switching zone")
     out["inner_shift_relaxed_a"] = eta.tolist()

@@ -9,8 +9,8 @@ import numpy as np
 
 from .fixtures_common import ETOL, FTOL_EV_PER_A, Context, log, stress_2d
 from .fixtures_geometry import (
-    CUTOFF_A, STOCK_RCMIN_A, bond_lengths, bond_vectors_a, deformation_gradient, inner_shift,
-    read_dump, write_lammps_data,
+    CUTOFF_A, STOCK_RCMIN_A, bond_lengths, bond_vectors_a, deformation_gradient,
+    dump_configuration, inner_shift, read_dump, write_lammps_data,
 )
 from .fixtures_lmp import run_deck
 
@@ -81,10 +81,7 @@ class TensionPath:
         F = deformation_gradient(exx, eyy, row["xy"] / sheet.ly)
         sig = {c: stress_2d(row[f"p{c}"], lz) for c in ("xx", "yy", "xy")}
         pp, ll = self.pull * 2, self.lateral * 2
-        d = read_dump(dump_path)
-        xyz = np.c_[d["columns"]["x"] - d["origin"][0], d["columns"]["y"] - d["origin"][1],
-                    d["columns"]["z"]]
-        box = np.array([[d["lx"], 0.0], [d["xy"], d["ly"]]])
+        xyz, box = dump_configuration(dump_path)
         eta, u_spread = inner_shift(sheet.positions, xyz, sheet.sublattice, F, box)
         bonds = bond_lengths(xyz, box, CUTOFF_A)
         spread = row["pe_max"] - row["pe_min"]
@@ -156,17 +153,17 @@ def _smooth_peak(steps: list[dict], key: str) -> dict:
 
 def _merge(*passes: list[dict]) -> tuple[list[dict], float]:
     """One list sorted by strain; steps at the same strain from different passes must agree
-    (homogeneous paths do not remember their history): the largest energy difference."""
+    (homogeneous paths do not remember their history): the largest energy difference. A
+    good step wins over a failed one at the same strain (a finer path can last longer)."""
     merged: dict[float, dict] = {}
     worst = 0.0
     for steps in passes:
         for s in steps:
             k = round(s["strain"], 8)
-            if k in merged:
-                if _ok(merged[k]) and _ok(s):
-                    worst = max(worst, abs(merged[k]["energy_per_atom_ev"] - s["energy_per_atom_ev"]))
-            else:
+            if k not in merged or (_ok(s) and not _ok(merged[k])):
                 merged[k] = s
+            elif _ok(merged[k]) and _ok(s):
+                worst = max(worst, abs(merged[k]["energy_per_atom_ev"] - s["energy_per_atom_ev"]))
     return [merged[k] for k in sorted(merged)], worst
 
 
