@@ -361,7 +361,7 @@ def build(bridge: str, tube: TubeSpec = TubeSpec(), spec: BridgeSpec = BridgeSpe
         bridge_direction=(1.0, 0.0, 0.0),
         bridge_z_a=0.5 * length,
         n_atoms=len(pos),
-        spec={"tube": asdict(tube), "bridge": asdict(spec)},
+        spec=json.loads(json.dumps({"tube": asdict(tube), "bridge": asdict(spec)})),
     )
     _check_preplaced(atoms, topo)
     return Built(atoms, topo)

@@ -17,7 +17,7 @@ DECKS = {"relax": "relax.lmp", "frozen": "relax.lmp", "pull": "pull.lmp", "shear
 _INDEX = re.compile(r"^\s*variable\s+(\w+)\s+index\s+(\S+)")
 _DEFINED = re.compile(r"\bvariable\s+(\w+)\s+(?:index|equal|atom|string|loop|internal|"
                       r"format|getenv|vector|file|atomfile|python|timer|uloop)\b")
-_USED = re.compile(r"\$\{(\w+)\}|\bv_(\w+)")
+_USED = re.compile(r"\$\{(\w+)\}|\bv_((?:\w|\$\{\w+\})+)")
 
 
 class DeckError(ValueError):
@@ -59,7 +59,21 @@ def defined_variables(text: str) -> set[str]:
 
 
 def used_variables(text: str) -> set[str]:
+    """Names referenced as ${name} or v_name; a name built with ${...} (v_snap${slot}_x) is
+    returned as written."""
     return {a or b for line in _code(text) for a, b in _USED.findall(line)}
+
+
+def undefined_variables(text: str) -> set[str]:
+    """Referenced names that no `variable` command defines (a ${...} inside a name matches
+    any defined name of that shape)."""
+    defined = defined_variables(text)
+    out = set()
+    for name in used_variables(text):
+        pattern = re.compile(re.sub(r"\\\$\\\{\w+\\\}", r"\\w+", re.escape(name)) + "$")
+        if not any(pattern.match(d) for d in defined):
+            out.add(name)
+    return out
 
 
 def check_variables(deck: Path, variables: dict[str, object]) -> None:
