@@ -476,13 +476,21 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
                 errors.append(f"{b}/{m}: {e}")
                 continue
             out.analyses[m] = an
-            for inc, line in an.non_converged:
-                warnings.append(
-                    f"{b}/{m}: increment {inc} did not converge (iteration cap hit); see "
-                    f"{where} line {line}. Fix: raise cg_max_iter/fire_max_iter in "
-                    f"lammps_inputs/{m}.lmp if it lies before the elastic limit "
-                    f"(increment {an.elastic_limit_increment}); after it, it marks the "
-                    "post-break rearrangement and is only flagged.")
+            if an.non_converged:
+                limit = an.elastic_limit_increment
+                early = [(i, l) for i, l in an.non_converged if limit is None or i < limit]
+                listed = ", ".join(f"{i} (line {l})" for i, l in an.non_converged[:4])
+                more = f" and {len(an.non_converged) - 4} more" if len(an.non_converged) > 4 else ""
+                if early:
+                    hint = (f"{len(early)} of them before the elastic limit (increment {limit}), "
+                            "in the range the fit uses. Fix: raise cg_max_iter and fire_max_iter "
+                            f"(lmp -var, or their defaults in lammps_inputs/{m}.lmp)")
+                else:
+                    hint = (f"all at or after the elastic limit (increment {limit}): the "
+                            "post-event rearrangement under the MTB-G2 step cutoff; flagged "
+                            "`converged=false` in the records, outside the fitted range")
+                warnings.append(f"{b}/{m}: {len(an.non_converged)} increments hit the iteration "
+                                f"cap: {listed}{more} in {where}; {hint}.")
             if an.break_increment is not None and \
                     an.rows[an.break_increment].displacement_a not in an.force_drops_a:
                 warnings.append(f"{b}/{m}: the bridge broke at increment {an.break_increment} "
