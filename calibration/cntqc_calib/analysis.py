@@ -61,7 +61,8 @@ class LoadAnalysis:
 def bridge_region(frame: Frame, bridge_ids: list[int],
                   cutoff: float = INTERACTION_CUTOFF_A) -> list[int]:
     """The bridge atoms and their neighbours."""
-    return sorted(set(bridge_ids) | {j for b in bridge_ids for j, _ in frame.neighbours_of(b, cutoff)})
+    near = {j for b in bridge_ids for j, _ in frame.neighbours_of(b, cutoff)}
+    return sorted(set(bridge_ids) | near)
 
 
 def bonding(frame: Frame, atoms: list[int], cutoff: float = INTERACTION_CUTOFF_A) -> frozenset:

@@ -200,10 +200,12 @@ def _nearest(points: np.ndarray, target_z: float, length: float) -> int:
 # bridges
 
 
-def _sp3_site(pos: np.ndarray, length: float, orientation: str) -> tuple[np.ndarray, tuple[int, int]]:
+def _sp3_site(pos: np.ndarray, length: float,
+              orientation: str) -> tuple[np.ndarray, tuple[int, int]]:
     """Wall positions placed so a bond of `orientation` is centred at azimuth 0, z = L/2."""
     if orientation not in BOND_ORIENTATIONS:
-        raise BuildError(f"unknown bond orientation {orientation!r}; use one of {BOND_ORIENTATIONS}")
+        raise BuildError(f"unknown bond orientation {orientation!r}; "
+                         f"use one of {BOND_ORIENTATIONS}")
     nb = _neighbours(pos, length, 1.2 * 1.42 + 0.1)
     bonds = [(i, j) for i in range(len(pos)) for j in nb[i] if i < j
              and _orientation(pos, i, j, length) == orientation]
@@ -241,7 +243,8 @@ def _toward(p: np.ndarray, q: np.ndarray, dist: float) -> tuple[np.ndarray, np.n
     return mid - half, mid + half
 
 
-def _sp2_site(pos: np.ndarray, length: float, bridge: str) -> tuple[np.ndarray, int, int, tuple[int, int]]:
+def _sp2_site(pos: np.ndarray, length: float,
+              bridge: str) -> tuple[np.ndarray, int, int, tuple[int, int]]:
     """Wall positions placed so that the bridge atom A is at azimuth 0, z = L/2.
 
     Returns (positions, A, vacancy V, reconstruction pair). The vacancy is the neighbour of A
@@ -320,7 +323,8 @@ def build(bridge: str, tube: TubeSpec = TubeSpec(), spec: BridgeSpec = BridgeSpe
                        ("out", a_out), ("out", rp_out[0]), ("out", rp_out[1])]
         bridge_local = [("in", a_in), ("out", a_out)]
         cross_local = [(("in", a_in), ("out", a_out))]
-        recon_local = [(("in", rp_in[0]), ("in", rp_in[1])), (("out", rp_out[0]), ("out", rp_out[1]))]
+        recon_local = [(("in", rp_in[0]), ("in", rp_in[1])),
+                       (("out", rp_out[0]), ("out", rp_out[1]))]
 
     # LAMMPS ids: kept inner atoms, kept outer atoms, interstitials; 1-based
     idx_in = np.cumsum(keep_in) * keep_in

@@ -96,7 +96,8 @@ def parse_log(path: Path, display: str | None = None) -> LogResult:
     for k, raw in enumerate(text, start=1):
         if raw.startswith("ERROR"):
             msg = raw.strip()
-            last = next((t.strip() for t in text[k:k + 3] if t.startswith(("Last command:", "Last input line:"))), "")
+            last = next((t.strip() for t in text[k:k + 3]
+                         if t.startswith(("Last command:", "Last input line:"))), "")
             raise LammpsErrorInLog(
                 f"LAMMPS stopped with an error: {msg}" + (f" ({last})" if last else "")
                 + f"; see {name} line {k}. Fix the input named there (deck variable, data "

@@ -177,7 +177,8 @@ class Progress:
         bar = "#" * int(round(frac * width))
         secs = st.seconds if st.seconds is not None else (
             time.monotonic() - st.started if st.started else 0.0)
-        extra = f"{st.increments:4d} increments, {st.displacement_a:5.2f} A" if st.max_disp_a else ""
+        extra = (f"{st.increments:4d} increments, {st.displacement_a:5.2f} A"
+                 if st.max_disp_a else "")
         return f"  {name:26s} [{bar:<{width}s}] {st.state:8s} {extra:28s} {secs:6.1f} s"
 
     def render(self) -> None:
@@ -433,7 +434,8 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
                         continue
                     out.results[job.kind] = res
                     if job.kind in ("relax", "frozen"):
-                        data = res.run_dir / ("relaxed.data" if job.kind == "relax" else "frozen.data")
+                        name = "relaxed.data" if job.kind == "relax" else "frozen.data"
+                        data = res.run_dir / name
                         frame = read_data(data)
                         try:
                             check_bridge(frame, out.topology, where=display_path(data),

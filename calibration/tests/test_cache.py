@@ -7,10 +7,8 @@ test_lammps_runs.py.
 from __future__ import annotations
 
 import json
-import os
 import stat
 import sys
-from pathlib import Path
 
 import pytest
 
