@@ -5,7 +5,8 @@
 //!
 //! Data flows one way, and the modules are ordered the same way:
 //! [`potential`] (REBO-II) -> [`lattice`] (graphene lattice, exponential Cauchy-Born map)
-//! -> [`material`] (energy density W(C, K)) -> ... ; [`calibration`] fits the bridge laws
+//! -> [`material`] (energy density W(C, K)) -> [`shell`] (B-spline walls, energy and
+//! gradient assembly, L-BFGS relaxation) -> ... ; [`calibration`] fits the bridge laws
 //! from LAMMPS records; [`output`] writes tables and plots.
 
 pub mod calibration;
@@ -15,4 +16,5 @@ pub mod math;
 #[cfg(feature = "tables")]
 pub mod output;
 pub mod potential;
+pub mod shell;
 pub mod units;

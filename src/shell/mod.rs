@@ -1,0 +1,17 @@
+//! The quasi-continuum shell: each wall a smooth surface over the flat reference sheet,
+//! discretised by cubic B-splines (periodic around the circumference, open or periodic along
+//! the axis), its energy the integral of W(C, K) from [`crate::material`].
+//!
+//! Data flow: [`bspline`] (bases) and [`quadrature`] (rules) -> [`wall`] (per-point data,
+//! kinematics, energy and gradient kernels) -> [`relax`] (L-BFGS).
+
+pub mod bspline;
+pub mod quadrature;
+pub mod relax;
+pub mod wall;
+
+pub use relax::{relax_wall, RelaxOptions, RelaxReport, Termination};
+pub use wall::{
+    compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
+    compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall, WallMesh,
+};

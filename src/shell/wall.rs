@@ -1,0 +1,586 @@
+//! One wall as a tensor-product cubic B-spline surface x(theta) over the flat reference
+//! sheet, its energy E = integral of W(C, K) over the reference area, and the exact gradient
+//! with respect to the control points.
+//!
+//! Reference coordinates X = (X1, X2) = (theta1 h1, theta2 h2): X1 along the chiral vector
+//! (periodic, h1 = |C_h| / n1 with n1 control columns), X2 along the axis (h2 = L / spans).
+//! F0 = d theta / d X = diag(1/h1, 1/h2) is folded into the stored basis derivatives, so
+//! with x_,a = dx/dX_a directly:
+//!   C_ab = x_,a . x_,b                   (surface metric, = F0^T [a] F0),
+//!   K_ab = n . x_,ab,  n = x_,1 x x_,2 / |x_,1 x x_,2|   (curvature, = F0^T [b] F0).
+//! With X1 counter-clockwise around the axis and X2 along +z this n is the outward normal
+//! and K_11 < 0 on a tube; W is even in K, only consistency matters.
+//!
+//! Gradient (Kirchhoff-Love, e.g. Kiendl et al., CMAME 198 (2009) 3902): with S = 2 dW/dC,
+//! M = dW/dK and j = |x_,1 x x_,2|, the variation of control point I contributes
+//!   dE/dx_I = sum_qp w [ N_I,1 (t_1 + x_,2 x p) + N_I,2 (t_2 + p x x_,1) + (M : N_I,ab) n ],
+//!   t_a = S_ab x_,b,  p = (v - (v . n) n) / j,  v = M_ab x_,ab,
+//! the p terms being the derivative of the unit normal inside b_ab.
+
+use rayon::prelude::*;
+
+use super::bspline::{BasisError, CubicBasis, SpanBasis};
+use super::quadrature::{gauss_legendre, QuadratureError};
+use crate::material::{EnergyDensity, MaterialError};
+use crate::math::{Sym2, Vec2, Vec3};
+
+/// Control points per element (knot span): 4 x 4.
+pub const NODES: usize = 16;
+
+/// The axial end treatment of a wall.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum AxialEnds {
+    /// Open (clamped) basis along the axis: the first and last control rows are the edges
+    /// of the tube (free unless the solver holds them).
+    Open,
+    /// Periodic along the axis up to a translation: x(theta1, theta2 + spans) = x + T, the
+    /// deformed image T of the reference period L being three extra DOFs. This is the
+    /// continuum analogue of a periodic atomistic cell (no edges, no net twist).
+    Periodic,
+}
+
+/// The discretisation of one wall.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WallMesh {
+    /// Control columns around the circumference, n1 (= knot spans around).
+    pub columns: usize,
+    /// Knot spans along the axis.
+    pub axial_spans: usize,
+    pub ends: AxialEnds,
+    /// Reference length L of the wall along X2 (A).
+    pub length_a: f64,
+    /// Gauss-Legendre points per span, [around, along] (1..=4 each).
+    pub quadrature: [usize; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ShellError {
+    #[error(transparent)]
+    Basis(#[from] BasisError),
+    #[error(transparent)]
+    Quadrature(#[from] QuadratureError),
+    #[error("invalid wall mesh: {0}")]
+    Mesh(String),
+    #[error("{what} has {got} entries, the wall needs {expected}")]
+    Length {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("degenerate surface (x_,1 x x_,2 = 0) at element {element}, quadrature point {point}")]
+    Degenerate { element: usize, point: usize },
+    #[error("material failure at element {element}, quadrature point {point}: {source}")]
+    Material {
+        element: usize,
+        point: usize,
+        #[source]
+        source: MaterialError,
+    },
+}
+
+/// Everything a quadrature point needs from the discretisation, computed once.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QuadraturePoint {
+    /// Parameter coordinates (theta1, theta2).
+    pub theta: [f64; 2],
+    /// Gauss weight times the reference area of the span, h1 h2 (A^2).
+    pub weight: f64,
+    /// N_k for the element's 16 control points (k = a + 4 b, a around, b along).
+    pub value: [f64; NODES],
+    /// dN_k/dX_a (1/A).
+    pub grad: [[f64; 2]; NODES],
+    /// d^2 N_k / dX1^2, d^2 N_k / dX2^2, d^2 N_k / dX1 dX2 (1/A^2).
+    pub hess: [[f64; 3]; NODES],
+}
+
+/// One knot span: its 16 control points (shared by all its quadrature points).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Element {
+    pub spans: [usize; 2],
+    /// Control-point index of local node k = a + 4 b.
+    pub nodes: [usize; NODES],
+    /// Axial periods to add (x_k = x[nodes[k]] + wraps[k] T); zero for open walls.
+    pub wraps: [i32; NODES],
+}
+
+/// Geometry of the surface at a quadrature point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointKinematics {
+    pub position: Vec3,
+    /// x_,1 and x_,2 (per reference length).
+    pub tangents: [Vec3; 2],
+    /// x_,11, x_,22, x_,12.
+    pub second: [Vec3; 3],
+    /// Unit normal x_,1 x x_,2 / j.
+    pub normal: Vec3,
+    /// j = |x_,1 x x_,2|: deformed area per reference area.
+    pub area_ratio: f64,
+    pub c: Sym2,
+    pub k: Sym2,
+}
+
+/// A discretised wall: material, mesh, and the per-quadrature-point data.
+#[derive(Debug, Clone)]
+pub struct Wall {
+    density: EnergyDensity,
+    mesh: WallMesh,
+    bases: [CubicBasis; 2],
+    spacing: [f64; 2],
+    elements: Vec<Element>,
+    points: Vec<QuadraturePoint>,
+    points_per_element: usize,
+}
+
+impl Wall {
+    pub fn new(density: EnergyDensity, mesh: WallMesh) -> Result<Self, ShellError> {
+        if mesh.columns < 3 {
+            return Err(ShellError::Mesh(format!(
+                "{} control columns around the circumference; a closed wall needs at least 3",
+                mesh.columns
+            )));
+        }
+        if !(mesh.length_a.is_finite() && mesh.length_a > 0.0) {
+            return Err(ShellError::Mesh(format!(
+                "length {} A must be positive",
+                mesh.length_a
+            )));
+        }
+        let around = CubicBasis::periodic(mesh.columns)?;
+        let along = match mesh.ends {
+            AxialEnds::Open => CubicBasis::open(mesh.axial_spans)?,
+            AxialEnds::Periodic => CubicBasis::periodic(mesh.axial_spans)?,
+        };
+        let spacing = [
+            density.lattice.circumference() / mesh.columns as f64,
+            mesh.length_a / mesh.axial_spans as f64,
+        ];
+        let rules = [
+            gauss_legendre(mesh.quadrature[0])?,
+            gauss_legendre(mesh.quadrature[1])?,
+        ];
+        let points_per_element = rules[0].len() * rules[1].len();
+        let n1 = mesh.columns;
+        let mut elements = Vec::with_capacity(n1 * mesh.axial_spans);
+        let mut points = Vec::with_capacity(elements.capacity() * points_per_element);
+        for s2 in 0..mesh.axial_spans {
+            for s1 in 0..n1 {
+                let mut nodes = [0; NODES];
+                let mut wraps = [0; NODES];
+                let b1 = around.eval_span(s1, 0.5);
+                let b2 = along.eval_span(s2, 0.5);
+                for b in 0..4 {
+                    for a in 0..4 {
+                        nodes[a + 4 * b] = b2.index[b] * n1 + b1.index[a];
+                        wraps[a + 4 * b] = b2.wrap[b];
+                    }
+                }
+                elements.push(Element {
+                    spans: [s1, s2],
+                    nodes,
+                    wraps,
+                });
+                for (&t2, &w2) in rules[1].points.iter().zip(&rules[1].weights) {
+                    let b2 = along.eval_span(s2, t2);
+                    for (&t1, &w1) in rules[0].points.iter().zip(&rules[0].weights) {
+                        let b1 = around.eval_span(s1, t1);
+                        points.push(tensor_point(
+                            &b1,
+                            &b2,
+                            [s1 as f64 + t1, s2 as f64 + t2],
+                            w1 * w2,
+                            spacing,
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            density,
+            mesh,
+            bases: [around, along],
+            spacing,
+            elements,
+            points,
+            points_per_element,
+        })
+    }
+
+    pub fn density(&self) -> &EnergyDensity {
+        &self.density
+    }
+    pub fn mesh(&self) -> &WallMesh {
+        &self.mesh
+    }
+    pub fn bases(&self) -> &[CubicBasis; 2] {
+        &self.bases
+    }
+    /// Reference size of a knot span, (h1, h2) (A).
+    pub fn spacing(&self) -> [f64; 2] {
+        self.spacing
+    }
+    pub fn elements(&self) -> &[Element] {
+        &self.elements
+    }
+    /// All quadrature points; element e owns `points_per_element` consecutive ones.
+    pub fn points(&self) -> &[QuadraturePoint] {
+        &self.points
+    }
+    pub fn points_per_element(&self) -> usize {
+        self.points_per_element
+    }
+    pub fn element_points(&self, e: usize) -> &[QuadraturePoint] {
+        let q = self.points_per_element;
+        &self.points[e * q..(e + 1) * q]
+    }
+    /// Control rows along the axis.
+    pub fn rows(&self) -> usize {
+        self.bases[1].functions()
+    }
+    pub fn control_points(&self) -> usize {
+        self.mesh.columns * self.rows()
+    }
+    /// Index of control point (column i around, row j along).
+    pub fn control_index(&self, i: usize, j: usize) -> usize {
+        j * self.mesh.columns + i
+    }
+    /// Length of the DOF vector: 3 per control point, then T (3) for a periodic wall.
+    pub fn dof_count(&self) -> usize {
+        3 * self.control_points()
+            + match self.mesh.ends {
+                AxialEnds::Open => 0,
+                AxialEnds::Periodic => 3,
+            }
+    }
+    /// Offset of the period vector T in the DOF vector (periodic walls).
+    pub fn period_offset(&self) -> Option<usize> {
+        (self.mesh.ends == AxialEnds::Periodic).then(|| 3 * self.control_points())
+    }
+    /// Reference area |C_h| L (A^2).
+    pub fn reference_area(&self) -> f64 {
+        self.density.lattice.circumference() * self.mesh.length_a
+    }
+    /// Number of atoms the wall stands for: reference area / area per atom.
+    pub fn atoms(&self) -> f64 {
+        self.reference_area() / self.density.lattice.area_per_atom()
+    }
+    /// Warm-start shifts, one per quadrature point.
+    pub fn initial_shifts(&self) -> Vec<Vec2> {
+        vec![Vec2::zeros(); self.points.len()]
+    }
+
+    /// DOFs of a surface near the cylinder of radius `radius` about the z axis, axially
+    /// stretched by `axial_stretch` (z = axial_stretch X2).
+    ///
+    /// Around: a periodic cubic B-spline cannot be a circle. The control points sit on a
+    /// regular n1-gon of radius rho = radius * 3 / (2 + cos(2 pi / n1)), so the surface
+    /// passes through the circle at the knots ((P_{i-1} + 4 P_i + P_{i+1}) / 6 there) and
+    /// deviates between them by a relative O(n1^-4) (4e-4 at n1 = 8). Along: control rows
+    /// at the Greville abscissae, which make z exactly linear in X2.
+    pub fn cylinder(&self, radius: f64, axial_stretch: f64) -> Vec<f64> {
+        let n1 = self.mesh.columns;
+        let dphi = 2.0 * std::f64::consts::PI / n1 as f64;
+        let rho = radius * 3.0 / (2.0 + dphi.cos());
+        let mut dofs = vec![0.0; self.dof_count()];
+        for j in 0..self.rows() {
+            let z = axial_stretch * self.spacing[1] * self.bases[1].greville(j);
+            for i in 0..n1 {
+                let phi = dphi * i as f64;
+                let k = 3 * self.control_index(i, j);
+                dofs[k..k + 3].copy_from_slice(&[rho * phi.cos(), rho * phi.sin(), z]);
+            }
+        }
+        if let Some(t) = self.period_offset() {
+            dofs[t + 2] = axial_stretch * self.mesh.length_a;
+        }
+        dofs
+    }
+
+    fn check_dofs(&self, dofs: &[f64]) -> Result<(), ShellError> {
+        if dofs.len() != self.dof_count() {
+            return Err(ShellError::Length {
+                what: "the DOF vector",
+                expected: self.dof_count(),
+                got: dofs.len(),
+            });
+        }
+        Ok(())
+    }
+
+    fn check_shifts(&self, eta: &[Vec2]) -> Result<(), ShellError> {
+        if eta.len() != self.points.len() {
+            return Err(ShellError::Length {
+                what: "the shift buffer",
+                expected: self.points.len(),
+                got: eta.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The period vector T of a periodic wall.
+    pub fn period(&self, dofs: &[f64]) -> Option<Vec3> {
+        self.period_offset()
+            .map(|t| Vec3::new(dofs[t], dofs[t + 1], dofs[t + 2]))
+    }
+
+    /// The 16 control points of element `e` (periodic images already translated by T).
+    pub fn gather(&self, e: usize, dofs: &[f64]) -> [Vec3; NODES] {
+        let el = &self.elements[e];
+        let t = self.period(dofs).unwrap_or_else(Vec3::zeros);
+        std::array::from_fn(|k| {
+            let i = 3 * el.nodes[k];
+            Vec3::new(dofs[i], dofs[i + 1], dofs[i + 2]) + t * el.wraps[k] as f64
+        })
+    }
+
+    /// Add an element's nodal gradient into the global one (chain rule through T).
+    pub fn scatter_add(&self, e: usize, local: &[Vec3; NODES], grad: &mut [f64]) {
+        let el = &self.elements[e];
+        let t = self.period_offset();
+        for k in 0..NODES {
+            let i = 3 * el.nodes[k];
+            for d in 0..3 {
+                grad[i + d] += local[k][d];
+            }
+            if let (Some(t), w) = (t, el.wraps[k]) {
+                if w != 0 {
+                    for d in 0..3 {
+                        grad[t + d] += w as f64 * local[k][d];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Surface positions at all quadrature points.
+    pub fn positions(&self, dofs: &[f64]) -> Result<Vec<Vec3>, ShellError> {
+        self.check_dofs(dofs)?;
+        let mut out = Vec::with_capacity(self.points.len());
+        for e in 0..self.elements.len() {
+            let xe = self.gather(e, dofs);
+            for qp in self.element_points(e) {
+                out.push((0..NODES).map(|k| xe[k] * qp.value[k]).sum());
+            }
+        }
+        Ok(out)
+    }
+
+    /// Kinematics at all quadrature points (element-major).
+    pub fn kinematics(&self, dofs: &[f64]) -> Result<Vec<PointKinematics>, ShellError> {
+        self.check_dofs(dofs)?;
+        let mut out = Vec::with_capacity(self.points.len());
+        for e in 0..self.elements.len() {
+            let xe = self.gather(e, dofs);
+            for (q, qp) in self.element_points(e).iter().enumerate() {
+                out.push(point_kinematics(qp, &xe).ok_or(ShellError::Degenerate {
+                    element: e,
+                    point: q,
+                })?);
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn tensor_point(
+    b1: &SpanBasis,
+    b2: &SpanBasis,
+    theta: [f64; 2],
+    gauss_weight: f64,
+    h: [f64; 2],
+) -> QuadraturePoint {
+    let mut value = [0.0; NODES];
+    let mut grad = [[0.0; 2]; NODES];
+    let mut hess = [[0.0; 3]; NODES];
+    for b in 0..4 {
+        for a in 0..4 {
+            let k = a + 4 * b;
+            value[k] = b1.value[a] * b2.value[b];
+            grad[k] = [b1.d1[a] * b2.value[b] / h[0], b1.value[a] * b2.d1[b] / h[1]];
+            hess[k] = [
+                b1.d2[a] * b2.value[b] / (h[0] * h[0]),
+                b1.value[a] * b2.d2[b] / (h[1] * h[1]),
+                b1.d1[a] * b2.d1[b] / (h[0] * h[1]),
+            ];
+        }
+    }
+    QuadraturePoint {
+        theta,
+        weight: gauss_weight * h[0] * h[1],
+        value,
+        grad,
+        hess,
+    }
+}
+
+/// Surface geometry at one quadrature point; `None` where the tangents are parallel.
+pub fn point_kinematics(qp: &QuadraturePoint, xe: &[Vec3; NODES]) -> Option<PointKinematics> {
+    let mut position = Vec3::zeros();
+    let mut tangents = [Vec3::zeros(); 2];
+    let mut second = [Vec3::zeros(); 3];
+    for k in 0..NODES {
+        position += xe[k] * qp.value[k];
+        tangents[0] += xe[k] * qp.grad[k][0];
+        tangents[1] += xe[k] * qp.grad[k][1];
+        for (s, &h) in second.iter_mut().zip(&qp.hess[k]) {
+            *s += xe[k] * h;
+        }
+    }
+    let cross = tangents[0].cross(&tangents[1]);
+    let area_ratio = cross.norm();
+    if !(area_ratio > 0.0 && area_ratio.is_finite()) {
+        return None;
+    }
+    let normal = cross / area_ratio;
+    let c = Sym2::new(
+        tangents[0].dot(&tangents[0]),
+        tangents[1].dot(&tangents[1]),
+        tangents[0].dot(&tangents[1]),
+    );
+    let k = Sym2::new(
+        normal.dot(&second[0]),
+        normal.dot(&second[1]),
+        normal.dot(&second[2]),
+    );
+    Some(PointKinematics {
+        position,
+        tangents,
+        second,
+        normal,
+        area_ratio,
+        c,
+        k,
+    })
+}
+
+fn evaluate_point(
+    wall: &Wall,
+    e: usize,
+    q: usize,
+    geo: &PointKinematics,
+    eta: &mut Vec2,
+) -> Result<crate::material::Evaluation, ShellError> {
+    wall.density
+        .evaluate(geo.c, geo.k, eta)
+        .map_err(|source| ShellError::Material {
+            element: e,
+            point: q,
+            source,
+        })
+}
+
+/// Energy of element `e` (eV) at control points `xe`; `eta` holds its quadrature points'
+/// warm-start shifts and is updated.
+pub fn compute_element_energy(
+    wall: &Wall,
+    e: usize,
+    xe: &[Vec3; NODES],
+    eta: &mut [Vec2],
+) -> Result<f64, ShellError> {
+    let mut energy = 0.0;
+    for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
+        let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
+            element: e,
+            point: q,
+        })?;
+        energy += qp.weight * evaluate_point(wall, e, q, &geo, eta)?.w;
+    }
+    Ok(energy)
+}
+
+/// Energy of element `e` (returned) and its gradient with respect to the 16 control points,
+/// ADDED into `grad` (which may hold other contributions).
+pub fn compute_element_energy_gradient_into(
+    wall: &Wall,
+    e: usize,
+    xe: &[Vec3; NODES],
+    eta: &mut [Vec2],
+    grad: &mut [Vec3; NODES],
+) -> Result<f64, ShellError> {
+    let mut energy = 0.0;
+    for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
+        let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
+            element: e,
+            point: q,
+        })?;
+        let ev = evaluate_point(wall, e, q, &geo, eta)?;
+        let w = qp.weight;
+        energy += w * ev.w;
+        let (s, m) = (ev.s, ev.m);
+        let [x1, x2] = geo.tangents;
+        let n = geo.normal;
+        // Membrane: (S/2) : dC/dx_I = N_I,a S_ab x_,b.
+        let t1 = x1 * s.xx + x2 * s.xy;
+        let t2 = x1 * s.xy + x2 * s.yy;
+        // Bending through the unit normal: v . dn with dn = (I - n n) d(x_,1 x x_,2) / j.
+        let v = geo.second[0] * m.xx + geo.second[1] * m.yy + geo.second[2] * (2.0 * m.xy);
+        let p = (v - n * v.dot(&n)) / geo.area_ratio;
+        let f1 = (t1 + x2.cross(&p)) * w;
+        let f2 = (t2 + p.cross(&x1)) * w;
+        let nw = n * w;
+        for k in 0..NODES {
+            let [g1, g2] = qp.grad[k];
+            let [h11, h22, h12] = qp.hess[k];
+            let mn = m.xx * h11 + m.yy * h22 + 2.0 * m.xy * h12;
+            grad[k] += f1 * g1 + f2 * g2 + nw * mn;
+        }
+    }
+    Ok(energy)
+}
+
+/// Wall energy (eV) at `dofs`; `eta` (one shift per quadrature point, see
+/// [`Wall::initial_shifts`]) is the warm start and is updated.
+pub fn compute_wall_energy(wall: &Wall, dofs: &[f64], eta: &mut [Vec2]) -> Result<f64, ShellError> {
+    wall.check_dofs(dofs)?;
+    wall.check_shifts(eta)?;
+    let energies: Vec<f64> = eta
+        .par_chunks_mut(wall.points_per_element)
+        .enumerate()
+        .map(|(e, eta)| compute_element_energy(wall, e, &wall.gather(e, dofs), eta))
+        .collect::<Result<_, _>>()?;
+    // Summed in element order: the result does not depend on the thread count.
+    Ok(energies.iter().sum())
+}
+
+/// Wall energy (returned, eV) and its gradient with respect to the DOFs (eV/A), ADDED into
+/// `grad` (length [`Wall::dof_count`]; it may hold other contributions, e.g. vdW).
+///
+/// Elements are evaluated in parallel; the scatter and the energy sum run in element order,
+/// so results are bitwise independent of the thread count.
+pub fn compute_wall_energy_gradient_into(
+    wall: &Wall,
+    dofs: &[f64],
+    eta: &mut [Vec2],
+    grad: &mut [f64],
+) -> Result<f64, ShellError> {
+    wall.check_dofs(dofs)?;
+    wall.check_shifts(eta)?;
+    if grad.len() != wall.dof_count() {
+        return Err(ShellError::Length {
+            what: "the gradient buffer",
+            expected: wall.dof_count(),
+            got: grad.len(),
+        });
+    }
+    let locals: Vec<(f64, [Vec3; NODES])> = eta
+        .par_chunks_mut(wall.points_per_element)
+        .enumerate()
+        .map(|(e, eta)| {
+            let mut local = [Vec3::zeros(); NODES];
+            let energy = compute_element_energy_gradient_into(
+                wall,
+                e,
+                &wall.gather(e, dofs),
+                eta,
+                &mut local,
+            )?;
+            Ok::<_, ShellError>((energy, local))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut energy = 0.0;
+    for (e, (en, local)) in locals.iter().enumerate() {
+        energy += en;
+        wall.scatter_add(e, local, grad);
+    }
+    Ok(energy)
+}
