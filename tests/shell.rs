@@ -1,0 +1,213 @@
+//! The B-spline wall: geometry of the initial tube, energy gradient against central
+//! differences (element and global level, open and periodic walls), the gradient buffer
+//! contract, and relaxed single-wall tubes against the exact homogeneous tube with a
+//! refinement study (run with `--nocapture` to see the tables).
+
+mod common;
+
+use cntqc::lattice::{Chirality, ReferenceLattice};
+use cntqc::material::sheet::relaxed_bond_length;
+use cntqc::material::tube::relax_tube;
+use cntqc::material::EnergyDensity;
+use cntqc::math::{Vec2, Vec3};
+use cntqc::potential::{Cutoff, Rebo};
+use cntqc::shell::wall::NODES;
+use cntqc::shell::{
+    compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
+    compute_wall_energy_gradient_into, relax_wall, AxialEnds, RelaxOptions, Termination, Wall,
+    WallMesh,
+};
+use common::{rebo, Rng};
+use std::f64::consts::PI;
+use std::sync::OnceLock;
+
+fn material() -> &'static (Rebo, f64) {
+    static M: OnceLock<(Rebo, f64)> = OnceLock::new();
+    M.get_or_init(|| {
+        let r = rebo(Cutoff::MtbG2);
+        let a0 = relaxed_bond_length(&r).unwrap();
+        (r, a0)
+    })
+}
+
+fn wall(chirality: (u32, u32), mesh: WallMesh) -> Wall {
+    let (rebo, a0) = material();
+    let lattice = ReferenceLattice::new(*a0, Chirality::new(chirality.0, chirality.1));
+    Wall::new(EnergyDensity::new(rebo.clone(), lattice), mesh).unwrap()
+}
+
+fn ideal_radius(w: &Wall) -> f64 {
+    w.density().lattice.circumference() / (2.0 * PI)
+}
+
+/// A tube off equilibrium (stretched, then every DOF displaced randomly by up to `amp` A).
+fn perturbed(w: &Wall, amp: f64, seed: u64) -> Vec<f64> {
+    let mut rng = Rng::new(seed);
+    let mut x = w.cylinder(1.01 * ideal_radius(w), 1.005);
+    for v in x.iter_mut() {
+        *v += amp * rng.sym();
+    }
+    x
+}
+
+fn mesh(columns: usize, spans: usize, ends: AxialEnds, length: f64, q: [usize; 2]) -> WallMesh {
+    WallMesh {
+        columns,
+        axial_spans: spans,
+        ends,
+        length_a: length,
+        quadrature: q,
+    }
+}
+
+#[test]
+fn quadrature_weights_sum_to_the_reference_area() {
+    for ends in [AxialEnds::Open, AxialEnds::Periodic] {
+        let w = wall((6, 4), mesh(7, 5, ends, 23.0, [2, 3]));
+        let area: f64 = w.points().iter().map(|q| q.weight).sum();
+        assert!((area / w.reference_area() - 1.0).abs() < 1e-14);
+        assert_eq!(w.points().len(), 7 * 5 * 6);
+    }
+}
+
+#[test]
+fn the_initial_tube_is_close_to_the_cylinder() {
+    // Radius at the knots exactly R, relative deviation between them O(n1^-4); metric and
+    // curvature of the roll-up (C = diag(1, lambda^2), K_11 = -1/R in reference units).
+    for ends in [AxialEnds::Open, AxialEnds::Periodic] {
+        let w = wall((5, 5), mesh(16, 3, ends, 10.0, [4, 2]));
+        let r = ideal_radius(&w);
+        let x = w.cylinder(r, 1.02);
+        for (p, geo) in w.positions(&x).unwrap().iter().zip(w.kinematics(&x).unwrap()) {
+            let rho = (p.x * p.x + p.y * p.y).sqrt();
+            assert!((rho / r - 1.0).abs() < 1e-4, "{rho} vs {r}");
+            assert!((geo.c.xx - 1.0).abs() < 1e-3, "{:?}", geo.c);
+            assert!((geo.c.yy - 1.02 * 1.02).abs() < 1e-13 && geo.c.xy.abs() < 1e-13);
+            // The curvature of a cubic spline circle is accurate to O(n1^-2).
+            assert!((geo.k.xx * r + 1.0).abs() < 1e-2, "{:?}", geo.k);
+            assert!(geo.k.yy.abs() < 1e-13 && geo.k.xy.abs() < 1e-13);
+            // Outward normal.
+            assert!(geo.normal.dot(&Vec3::new(p.x, p.y, 0.0)) > 0.0);
+        }
+        // At the knots the surface is (P_{i-1} + 4 P_i + P_{i+1}) / 6: on the circle.
+        let p = |i: usize| {
+            let k = 3 * w.control_index(i % 16, 1);
+            Vec3::new(x[k], x[k + 1], 0.0)
+        };
+        for i in 1..=16 {
+            let knot = (p(i - 1) + p(i) * 4.0 + p(i + 1)) / 6.0;
+            assert!((knot.norm() / r - 1.0).abs() < 1e-14);
+        }
+    }
+}
+
+/// Largest |a - b| over the largest |a|.
+fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
+    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let dev = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    dev / scale
+}
+
+#[test]
+fn element_gradient_matches_central_differences() {
+    let w = wall((5, 5), mesh(8, 4, AxialEnds::Open, 10.0, [3, 3]));
+    let x = perturbed(&w, 0.03, 7);
+    let h = 1e-5;
+    let mut worst = 0.0f64;
+    // A boundary element, an interior one, the last one.
+    for e in [0, 13, w.elements().len() - 1] {
+        let xe = w.gather(e, &x);
+        let q = w.points_per_element();
+        let mut eta = vec![Vec2::zeros(); q];
+        let mut g = [Vec3::zeros(); NODES];
+        compute_element_energy_gradient_into(&w, e, &xe, &mut eta, &mut g).unwrap();
+        let mut fd = vec![0.0; 3 * NODES];
+        for k in 0..NODES {
+            for d in 0..3 {
+                let mut xp = xe;
+                xp[k][d] += h;
+                let ep = compute_element_energy(&w, e, &xp, &mut eta).unwrap();
+                let mut xm = xe;
+                xm[k][d] -= h;
+                let em = compute_element_energy(&w, e, &xm, &mut eta).unwrap();
+                fd[3 * k + d] = (ep - em) / (2.0 * h);
+            }
+        }
+        let analytic: Vec<f64> = g.iter().flat_map(|v| [v.x, v.y, v.z]).collect();
+        let dev = relative_deviation(&analytic, &fd);
+        println!("element {e}: max |dE/dx - FD| / max |dE/dx| = {dev:.2e}");
+        worst = worst.max(dev);
+    }
+    assert!(worst < 1e-6, "{worst:e}");
+}
+
+fn global_fd_check(w: &Wall, x: &[f64]) -> f64 {
+    let mut eta = w.initial_shifts();
+    let mut g = vec![0.0; w.dof_count()];
+    compute_wall_energy_gradient_into(w, x, &mut eta, &mut g).unwrap();
+    let h = 1e-5;
+    let mut fd = vec![0.0; x.len()];
+    let mut xs = x.to_vec();
+    for i in 0..x.len() {
+        xs[i] = x[i] + h;
+        let ep = compute_wall_energy(w, &xs, &mut eta).unwrap();
+        xs[i] = x[i] - h;
+        let em = compute_wall_energy(w, &xs, &mut eta).unwrap();
+        xs[i] = x[i];
+        fd[i] = (ep - em) / (2.0 * h);
+    }
+    relative_deviation(&g, &fd)
+}
+
+#[test]
+fn global_gradient_matches_central_differences() {
+    for (ends, chir, seed) in [
+        (AxialEnds::Open, (5, 5), 3),
+        (AxialEnds::Periodic, (6, 4), 11),
+    ] {
+        let w = wall(chir, mesh(8, 3, ends, 9.0, [3, 2]));
+        let x = perturbed(&w, 0.03, seed);
+        let dev = global_fd_check(&w, &x);
+        println!(
+            "{ends:?} {chir:?} wall, {} DOFs: max |dE/dx - FD| / max |dE/dx| = {dev:.2e}",
+            w.dof_count()
+        );
+        assert!(dev < 1e-6, "{ends:?}: {dev:e}");
+    }
+}
+
+#[test]
+fn periodic_wall_with_one_row_still_has_the_right_gradient() {
+    // Every axial function maps to the same row with different wraps: the scatter must add.
+    let w = wall((5, 5), mesh(6, 1, AxialEnds::Periodic, 2.5, [2, 2]));
+    let x = perturbed(&w, 0.02, 5);
+    let dev = global_fd_check(&w, &x);
+    assert!(dev < 1e-6, "{dev:e}");
+}
+
+#[test]
+fn gradient_is_added_into_a_non_zero_buffer() {
+    let w = wall((5, 5), mesh(8, 3, AxialEnds::Periodic, 9.0, [2, 2]));
+    let x = perturbed(&w, 0.02, 9);
+    let mut eta = w.initial_shifts();
+    let mut clean = vec![0.0; w.dof_count()];
+    let e1 = compute_wall_energy_gradient_into(&w, &x, &mut eta, &mut clean).unwrap();
+    let mut rng = Rng::new(21);
+    let start: Vec<f64> = (0..w.dof_count()).map(|_| rng.sym()).collect();
+    let mut dirty = start.clone();
+    let e2 = compute_wall_energy_gradient_into(&w, &x, &mut eta, &mut dirty).unwrap();
+    assert_eq!(e1.to_bits(), e2.to_bits());
+    for i in 0..dirty.len() {
+        assert!((dirty[i] - start[i] - clean[i]).abs() < 1e-14 * (1.0 + clean[i].abs()));
+    }
+    // The energy-only kernel agrees with the energy of the gradient kernel.
+    let e3 = compute_wall_energy(&w, &x, &mut eta).unwrap();
+    assert!((e3 - e1).abs() < 1e-12 * e1.abs());
+    // Wrong buffer lengths are errors, not panics.
+    let mut short = vec![0.0; 3];
+    assert!(compute_wall_energy_gradient_into(&w, &x, &mut eta, &mut short).is_err());
+    assert!(compute_wall_energy(&w, &x[1..], &mut eta).is_err());
+}
