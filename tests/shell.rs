@@ -78,7 +78,12 @@ fn the_initial_tube_is_close_to_the_cylinder() {
         let w = wall((5, 5), mesh(16, 3, ends, 10.0, [4, 2]));
         let r = ideal_radius(&w);
         let x = w.cylinder(r, 1.02);
-        for (p, geo) in w.positions(&x).unwrap().iter().zip(w.kinematics(&x).unwrap()) {
+        for (p, geo) in w
+            .positions(&x)
+            .unwrap()
+            .iter()
+            .zip(w.kinematics(&x).unwrap())
+        {
             let rho = (p.x * p.x + p.y * p.y).sqrt();
             assert!((rho / r - 1.0).abs() < 1e-4, "{rho} vs {r}");
             assert!((geo.c.xx - 1.0).abs() < 1e-3, "{:?}", geo.c);
@@ -210,4 +215,179 @@ fn gradient_is_added_into_a_non_zero_buffer() {
     let mut short = vec![0.0; 3];
     assert!(compute_wall_energy_gradient_into(&w, &x, &mut eta, &mut short).is_err());
     assert!(compute_wall_energy(&w, &x[1..], &mut eta).is_err());
+}
+
+/// Mean, min and max distance of the quadrature points from the tube axis (the z line
+/// through their weighted centroid).
+fn radius_stats(w: &Wall, x: &[f64]) -> (f64, f64, f64) {
+    let pos = w.positions(x).unwrap();
+    let wsum: f64 = w.points().iter().map(|q| q.weight).sum();
+    let centre: Vec3 = pos
+        .iter()
+        .zip(w.points())
+        .map(|(p, q)| p * q.weight)
+        .sum::<Vec3>()
+        / wsum;
+    let mut mean = 0.0;
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for (p, q) in pos.iter().zip(w.points()) {
+        let r = ((p.x - centre.x).powi(2) + (p.y - centre.y).powi(2)).sqrt();
+        mean += r * q.weight / wsum;
+        lo = lo.min(r);
+        hi = hi.max(r);
+    }
+    (mean, lo, hi)
+}
+
+struct Row {
+    columns: usize,
+    energy_error: f64,
+    radius_error: f64,
+    stretch_error: f64,
+    iterations: u64,
+    evaluations: usize,
+    termination: Termination,
+    gradient_rms: f64,
+}
+
+fn relaxed_periodic_tube(chir: (u32, u32), columns: usize, q: [usize; 2]) -> Row {
+    let (rebo, a0) = material();
+    let exact = relax_tube(rebo, *a0, Chirality::new(chir.0, chir.1)).unwrap();
+    let lattice = ReferenceLattice::new(*a0, Chirality::new(chir.0, chir.1));
+    let length = 2.0 * lattice.axial_period();
+    let w = wall(chir, mesh(columns, 2, AxialEnds::Periodic, length, q));
+    let mut x = w.cylinder(ideal_radius(&w), 1.0);
+    let mut eta = w.initial_shifts();
+    // Tighter than the default: the mean radius (a stiff breathing mode) needs it at n1 = 64.
+    let opts = RelaxOptions {
+        gradient_rms_tolerance_ev_per_a: 1e-8,
+        ..RelaxOptions::default()
+    };
+    let t0 = std::time::Instant::now();
+    let report = relax_wall(&w, &mut x, &mut eta, None, &opts).unwrap();
+    let elapsed = t0.elapsed();
+    let (mean, lo, hi) = radius_stats(&w, &x);
+    let t = w.period(&x).unwrap();
+    println!(
+        "  {chir:?} n1 = {columns}: {:?} after {} iterations ({} restarts) / {} evaluations, |g|_rms = {:.1e}, {:.2} s, radius {lo:.6}..{hi:.6}",
+        report.termination, report.iterations, report.restarts, report.evaluations, report.gradient_rms_ev_per_a, elapsed.as_secs_f64()
+    );
+    Row {
+        columns,
+        energy_error: report.energy_ev / w.atoms() - exact.energy_per_atom_ev,
+        radius_error: mean - exact.radius_a,
+        stretch_error: t.norm() / length - exact.axial_stretch,
+        iterations: report.iterations,
+        evaluations: report.evaluations,
+        termination: report.termination,
+        gradient_rms: report.gradient_rms_ev_per_a,
+    }
+}
+
+/// The refinement study of the issue: relaxed periodic (5,5) and (10,10) walls against
+/// `relax_tube` (exact for the homogeneous cylinder), n1 = 8 .. 64 columns around, 4 x 2
+/// Gauss points per span. The axial direction is exact (periodic with the period T an
+/// unknown), so the error is that of the spline circle: O(n1^-4) in energy and radius.
+#[test]
+fn relaxed_tubes_converge_to_the_exact_tube_at_fourth_order() {
+    for chir in [(5, 5), (10, 10)] {
+        let rows: Vec<Row> = [8, 16, 32, 64]
+            .iter()
+            .map(|&n| relaxed_periodic_tube(chir, n, [4, 2]))
+            .collect();
+        println!(
+            "{chir:?}: n1 | energy error (eV/atom) | rate | radius error (A) | rate | axial stretch error"
+        );
+        for (i, r) in rows.iter().enumerate() {
+            let rate = |f: fn(&Row) -> f64| {
+                if i == 0 {
+                    f64::NAN
+                } else {
+                    (f(&rows[i - 1]).abs() / f(r).abs()).log2()
+                }
+            };
+            println!(
+                "  {:3} | {:+.3e} | {:.2} | {:+.3e} | {:.2} | {:+.3e}",
+                r.columns,
+                r.energy_error,
+                rate(|r| r.energy_error),
+                r.radius_error,
+                rate(|r| r.radius_error),
+                r.stretch_error
+            );
+            assert_eq!(r.termination, Termination::Converged);
+            assert!(r.gradient_rms < 1e-8);
+            if i > 0 {
+                assert!(
+                    rate(|r| r.energy_error) > 3.7,
+                    "{chir:?} n1 = {}",
+                    r.columns
+                );
+                assert!(
+                    rate(|r| r.radius_error) > 3.7,
+                    "{chir:?} n1 = {}",
+                    r.columns
+                );
+            }
+        }
+        let fine = &rows[2];
+        assert!(fine.energy_error.abs() < 5e-7 && fine.radius_error.abs() < 2e-7);
+        assert!(fine.stretch_error.abs() < 1e-7);
+    }
+}
+
+/// Quadrature around the circumference at n1 = 16: the rule's error against the
+/// discretisation error (4 points is the reference).
+#[test]
+fn gauss_order_around_the_circumference() {
+    let reference = relaxed_periodic_tube((5, 5), 16, [4, 2]);
+    println!("(5,5), n1 = 16: Gauss points around | energy - 4-point energy (eV/atom)");
+    for q in [2, 3] {
+        let r = relaxed_periodic_tube((5, 5), 16, [q, 2]);
+        let d = r.energy_error - reference.energy_error;
+        println!(
+            "  {q} | {d:+.3e}  (discretisation error {:.3e})",
+            reference.energy_error
+        );
+        if q == 3 {
+            assert!(d.abs() < 0.1 * reference.energy_error.abs());
+        }
+    }
+}
+
+#[test]
+fn relaxation_keeps_fixed_dofs_and_lowers_the_energy() {
+    // An open tube with both end rows and their neighbours held (clamped ends).
+    let w = wall((5, 5), mesh(8, 4, AxialEnds::Open, 12.0, [2, 2]));
+    let mut x = perturbed(&w, 0.01, 17);
+    let start = x.clone();
+    let rows = w.rows();
+    let mut fixed = vec![false; w.dof_count()];
+    for j in [0, 1, rows - 2, rows - 1] {
+        for i in 0..8 {
+            let k = 3 * w.control_index(i, j);
+            fixed[k..k + 3].iter_mut().for_each(|f| *f = true);
+        }
+    }
+    let mut eta = w.initial_shifts();
+    let e0 = compute_wall_energy(&w, &x, &mut eta).unwrap();
+    let report = relax_wall(&w, &mut x, &mut eta, Some(&fixed), &RelaxOptions::default()).unwrap();
+    println!("{report:?}");
+    assert_eq!(report.termination, Termination::Converged);
+    assert!(report.energy_ev < e0);
+    for i in 0..x.len() {
+        if fixed[i] {
+            assert_eq!(x[i].to_bits(), start[i].to_bits());
+        }
+    }
+    let mut wrong = vec![false; 3];
+    assert!(relax_wall(
+        &w,
+        &mut x,
+        &mut eta,
+        Some(&wrong[..]),
+        &RelaxOptions::default()
+    )
+    .is_err());
+    wrong.clear();
 }

@@ -23,22 +23,36 @@ use crate::math::Vec2;
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RelaxOptions {
     pub max_iterations: u64,
-    /// Converged when the Euclidean norm of the gradient over the free DOFs is below this
-    /// (eV/A).
-    pub gradient_tolerance_ev_per_a: f64,
+    /// Converged when the root mean square of the gradient over the free DOFs,
+    /// |dE/dx| / sqrt(free DOFs), is below this (eV/A). RMS rather than the Euclidean norm
+    /// so that one value serves every mesh size.
+    ///
+    /// The floor: W carries a relative round-off of ~1e-15 that is coherent over the nearly
+    /// equal quadrature points, so E is only known to ~1e-15 |E|, and an energy-based line
+    /// search stalls once the predicted decrease |g|^2 / k drops below that. On a (5,5) wall
+    /// with 64 columns (E = -290 eV) this is |g|_rms ~ 5e-9 eV/A; the energy error left at
+    /// such a gradient (|g|^2 / k) is far below any discretisation error.
+    pub gradient_rms_tolerance_ev_per_a: f64,
     /// L-BFGS history length.
     pub memory: usize,
     /// Largest DOF change of the first step (A).
     pub first_step_a: f64,
+    /// Relative width of the More-Thuente uncertainty interval at which the line search
+    /// stops.
+    pub line_search_width_tolerance: f64,
+    /// L-BFGS restarts allowed after line-search failures (see [`relax_wall`]).
+    pub max_restarts: usize,
 }
 
 impl Default for RelaxOptions {
     fn default() -> Self {
         Self {
             max_iterations: 2000,
-            gradient_tolerance_ev_per_a: 1e-8,
+            gradient_rms_tolerance_ev_per_a: 1e-7,
             memory: 12,
             first_step_a: 0.02,
+            line_search_width_tolerance: 0.1,
+            max_restarts: 3,
         }
     }
 }
@@ -46,7 +60,7 @@ impl Default for RelaxOptions {
 /// Why the minimiser stopped.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Termination {
-    /// Gradient norm below the tolerance.
+    /// RMS gradient below the tolerance.
     Converged,
     /// The iteration cap was reached first.
     MaxIterations,
@@ -60,9 +74,12 @@ pub enum Termination {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct RelaxReport {
     pub energy_ev: f64,
-    /// Gradient norm over the free DOFs at the returned state (eV/A).
-    pub gradient_norm_ev_per_a: f64,
+    /// RMS of the gradient over the free DOFs at the returned state (eV/A).
+    pub gradient_rms_ev_per_a: f64,
+    pub free_dofs: usize,
+    /// L-BFGS iterations over all restarts.
     pub iterations: u64,
+    pub restarts: usize,
     /// Energy-and-gradient passes over the wall (cache hits not counted).
     pub evaluations: usize,
     pub termination: Termination,
@@ -79,41 +96,49 @@ pub enum RelaxError {
 }
 
 struct Cached {
-    param: Vec<f64>,
+    x: Vec<f64>,
     energy: f64,
     grad: Vec<f64>,
 }
 
-struct State_ {
+struct AdapterState {
     eta: Vec<Vec2>,
     cache: Option<Cached>,
     evaluations: usize,
-    x: Vec<f64>,
+    scratch: Vec<f64>,
+    /// The DOFs on entry: fixed DOFs are taken from here, never through p / sigma (which
+    /// would round them).
+    anchor: Vec<f64>,
 }
 
-/// The wall as an argmin problem in scaled parameters p = sigma x.
+/// The wall as an argmin problem in scaled parameters p = sigma x. The mutable state lives
+/// outside: argmin's L-BFGS drops the problem when a line search fails.
 struct WallProblem<'a> {
     wall: &'a Wall,
     sigma: f64,
     fixed: Option<&'a [bool]>,
-    state: RefCell<State_>,
+    state: &'a RefCell<AdapterState>,
 }
 
 impl WallProblem<'_> {
-    /// Energy and gradient with respect to x (fixed DOFs zeroed), cached by p.
+    /// Energy and gradient with respect to x = p / sigma (fixed DOFs zeroed), cached by x.
     fn evaluate(&self, p: &[f64]) -> Result<(f64, Vec<f64>), ShellError> {
         let mut st = self.state.borrow_mut();
-        if let Some(c) = &st.cache {
-            if c.param == p {
+        let AdapterState {
+            eta,
+            cache,
+            evaluations,
+            scratch,
+            anchor,
+        } = &mut *st;
+        unscale(p, self.sigma, self.fixed, anchor, scratch);
+        if let Some(c) = cache {
+            if c.x == *scratch {
                 return Ok((c.energy, c.grad.clone()));
             }
         }
-        let State_ { eta, x, .. } = &mut *st;
-        for (x, p) in x.iter_mut().zip(p) {
-            *x = p / self.sigma;
-        }
         let mut grad = vec![0.0; p.len()];
-        let energy = compute_wall_energy_gradient_into(self.wall, x, eta, &mut grad)?;
+        let energy = compute_wall_energy_gradient_into(self.wall, scratch, eta, &mut grad)?;
         if let Some(fixed) = self.fixed {
             for (g, &f) in grad.iter_mut().zip(fixed) {
                 if f {
@@ -121,9 +146,9 @@ impl WallProblem<'_> {
                 }
             }
         }
-        st.evaluations += 1;
-        st.cache = Some(Cached {
-            param: p.to_vec(),
+        *evaluations += 1;
+        *cache = Some(Cached {
+            x: scratch.clone(),
             energy,
             grad: grad.clone(),
         });
@@ -148,12 +173,28 @@ impl Gradient for WallProblem<'_> {
     }
 }
 
+/// x = p / sigma on the free DOFs, the anchor on the fixed ones.
+fn unscale(p: &[f64], sigma: f64, fixed: Option<&[bool]>, anchor: &[f64], x: &mut [f64]) {
+    for (i, (x, p)) in x.iter_mut().zip(p).enumerate() {
+        *x = match fixed {
+            Some(f) if f[i] => anchor[i],
+            _ => p / sigma,
+        };
+    }
+}
+
 fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
 /// Minimise the wall energy over `dofs` (updated in place), keeping the DOFs with
 /// `fixed[i] == true` at their values. `eta` is the per-quadrature-point warm start.
+///
+/// argmin's L-BFGS keeps every curvature pair, also those with s.y <= 0 that an inexact
+/// line search can leave near the round-off floor; the next direction may then not descend
+/// and the line search stops. Such a stop restarts L-BFGS from the current point with an
+/// empty history (at most `max_restarts` times, and only while the gradient keeps falling);
+/// the report records the restarts and the final reason.
 pub fn relax_wall(
     wall: &Wall,
     dofs: &mut [f64],
@@ -169,75 +210,95 @@ pub fn relax_wall(
             });
         }
     }
-    let tol = options.gradient_tolerance_ev_per_a;
-    let mut problem = WallProblem {
+    let free_dofs = fixed.map_or(dofs.len(), |f| f.iter().filter(|&&f| !f).count());
+    // Euclidean tolerance, as argmin's L-BFGS tests it.
+    let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
+    let cell = RefCell::new(AdapterState {
+        eta: std::mem::take(eta),
+        cache: None,
+        evaluations: 0,
+        scratch: vec![0.0; dofs.len()],
+        anchor: dofs.to_vec(),
+    });
+    let problem = |sigma| WallProblem {
         wall,
-        sigma: 1.0,
+        sigma,
         fixed,
-        state: RefCell::new(State_ {
-            eta: std::mem::take(eta),
-            cache: None,
-            evaluations: 0,
-            x: vec![0.0; dofs.len()],
-        }),
+        state: &cell,
     };
-    let (e0, g0) = problem.evaluate(dofs)?;
-    let g0_norm = norm(&g0);
-    if g0_norm < tol {
-        *eta = problem.state.into_inner().eta;
-        return Ok(RelaxReport {
-            energy_ev: e0,
-            gradient_norm_ev_per_a: g0_norm,
-            iterations: 0,
-            evaluations: 1,
-            termination: Termination::Converged,
-        });
-    }
-    let gmax = g0.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-    problem.sigma = (gmax / options.first_step_a).sqrt();
-    let sigma = problem.sigma;
-    problem.state.get_mut().cache = None;
-    let p0: Vec<f64> = dofs.iter().map(|x| x * sigma).collect();
-
-    let linesearch = MoreThuenteLineSearch::new();
-    let solver = LBFGS::new(linesearch, options.memory)
-        .with_tolerance_grad(tol / sigma)
-        .and_then(|s| s.with_tolerance_cost(0.0))
-        .map_err(|e| RelaxError::Solver(e.to_string()))?;
-    let mut result = Executor::new(problem, solver)
-        .configure(|s| s.param(p0).max_iters(options.max_iterations))
-        .run()
-        .map_err(|e| RelaxError::Solver(e.to_string()))?;
-    let problem = result
-        .problem
-        .take_problem()
-        .ok_or_else(|| RelaxError::Solver("argmin kept the problem".into()))?;
-    let state = result.state();
-    let iterations = state.get_iter();
-    let reason = state.get_termination_reason().cloned();
-    let best = state
-        .get_best_param()
-        .cloned()
-        .ok_or_else(|| RelaxError::Solver("argmin returned no parameter vector".into()))?;
-    for (x, p) in dofs.iter_mut().zip(&best) {
-        *x = p / sigma;
-    }
-    // One more pass at the returned state: exact energy and gradient for the report.
-    let (energy, grad) = problem.evaluate(&best)?;
-    let gradient_norm = norm(&grad);
-    let st = problem.state.into_inner();
+    let mut iterations = 0;
+    let mut restarts = 0;
+    let mut last_stop = None;
+    let mut previous_norm = f64::INFINITY;
+    let (energy, gradient_norm, termination) = loop {
+        let (energy, g) = problem(1.0).evaluate(dofs)?;
+        let gradient_norm = norm(&g);
+        let stop = if gradient_norm < tol {
+            Some(Termination::Converged)
+        } else if iterations >= options.max_iterations {
+            Some(Termination::MaxIterations)
+        } else if let Some(last) = &last_stop {
+            // Restart only while it pays off.
+            (restarts >= options.max_restarts || gradient_norm >= previous_norm).then(|| match last
+            {
+                Termination::Converged => {
+                    Termination::Other("argmin converged above the tolerance".into())
+                }
+                other => other.clone(),
+            })
+        } else {
+            None
+        };
+        if let Some(stop) = stop {
+            break (energy, gradient_norm, stop);
+        }
+        if last_stop.is_some() {
+            restarts += 1;
+        }
+        previous_norm = gradient_norm;
+        let gmax = g.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let sigma = (gmax / options.first_step_a).sqrt();
+        let p0: Vec<f64> = dofs.iter().map(|x| x * sigma).collect();
+        // The width tolerance of L-BFGS-B's dcsrch (0.1, Zhu et al. 1997) rather than argmin's
+        // 1e-10: an uncertainty interval that fine only buys evaluations at the noise floor.
+        let linesearch = MoreThuenteLineSearch::new()
+            .with_width_tolerance(options.line_search_width_tolerance)
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let solver = LBFGS::new(linesearch, options.memory)
+            .with_tolerance_grad(tol / sigma)
+            .and_then(|s| s.with_tolerance_cost(0.0))
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let result = Executor::new(problem(sigma), solver)
+            .configure(|s| s.param(p0).max_iters(options.max_iterations - iterations))
+            .run()
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let state = result.state();
+        iterations += state.get_iter();
+        // The last iterate; after a failed line search argmin has dropped it, and the best
+        // (lowest-energy) iterate is the last accepted one.
+        let p = state
+            .get_param()
+            .or(state.get_best_param())
+            .ok_or_else(|| RelaxError::Solver("argmin returned no parameter vector".into()))?;
+        unscale(p, sigma, fixed, &cell.borrow().anchor, dofs);
+        last_stop = match state.get_termination_reason() {
+            Some(TerminationReason::SolverConverged) => Some(Termination::Converged),
+            Some(TerminationReason::MaxItersReached) => Some(Termination::MaxIterations),
+            Some(TerminationReason::SolverExit(msg)) => {
+                Some(Termination::LineSearchFailed(msg.clone()))
+            }
+            Some(other) => Some(Termination::Other(other.text().to_string())),
+            None => Some(Termination::Other("not terminated".into())),
+        };
+    };
+    let st = cell.into_inner();
     *eta = st.eta;
-    let termination = match reason {
-        Some(TerminationReason::SolverConverged) if gradient_norm < tol => Termination::Converged,
-        Some(TerminationReason::MaxItersReached) => Termination::MaxIterations,
-        Some(TerminationReason::SolverExit(msg)) => Termination::LineSearchFailed(msg),
-        Some(other) => Termination::Other(other.text().to_string()),
-        None => Termination::Other("not terminated".into()),
-    };
     Ok(RelaxReport {
         energy_ev: energy,
-        gradient_norm_ev_per_a: gradient_norm,
+        gradient_rms_ev_per_a: gradient_norm / (free_dofs.max(1) as f64).sqrt(),
+        free_dofs,
         iterations,
+        restarts,
         evaluations: st.evaluations,
         termination,
     })
