@@ -60,6 +60,10 @@ pub struct Evaluation {
 /// (the off-diagonal component counted once).
 pub type Tangent = SMatrix<f64, 6, 6>;
 
+/// The deformed neighbourhood of a base atom: its three neighbours and, for each, that
+/// neighbour's two other neighbours (positions relative to the base atom).
+pub type Neighbourhood<S> = ([GVec3<S>; 3], [[GVec3<S>; 2]; 3]);
+
 /// Newton tolerance on |dW/deta| (eV/A^3); W changes by O(residual^2) below it.
 pub const SHIFT_TOL: f64 = 1e-11;
 const MAX_NEWTON: usize = 50;
@@ -95,7 +99,7 @@ impl EnergyDensity {
         c: [S; 3],
         k: [S; 3],
         eta: [S; 2],
-    ) -> Result<([GVec3<S>; 3], [[GVec3<S>; 2]; 3]), MetricError> {
+    ) -> Result<Neighbourhood<S>, MetricError> {
         let frame = LocalFrame::new(c, k)?;
         let zero = [S::zero(); 2];
         let first = std::array::from_fn(|m| frame.map(self.bonds[m], eta));

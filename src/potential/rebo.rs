@@ -322,34 +322,25 @@ pub const fn others(m: usize) -> (usize, usize) {
 
 /// Knot data of pi^rc_CC(N_ij, N_ji, N_conj) as LAMMPS's `PairAIREBO::spline_init` sets them
 /// (values from Brenner et al. 2002, Table 8, with LAMMPS's extension of the top end).
+#[allow(clippy::needless_range_loop)] // index loops mirror the knot table
 pub fn lammps_pi_cc_knots() -> TricubicKnots<5, 5, 10> {
     let mut k = TricubicKnots::<5, 5, 10>::zeros();
     let f = &mut k.f;
-    for c in 3..10 {
-        f[0][0][c] = 0.0049586079;
-    }
+    f[0][0][3..10].fill(0.0049586079);
     f[1][0][1] = 0.021693495;
-    for c in 2..10 {
-        f[1][0][c] = 0.0049586079;
-    }
+    f[1][0][2..10].fill(0.0049586079);
     f[1][1][1] = 0.05250;
     f[1][1][2] = -0.002088750;
-    for c in 3..10 {
-        f[1][1][c] = -0.00804280;
-    }
+    f[1][1][3..10].fill(-0.00804280);
     f[2][0][1] = 0.024698831850;
     f[2][0][2] = -0.00597133450;
-    for c in 3..10 {
-        f[2][0][c] = 0.0049586079;
-    }
+    f[2][0][3..10].fill(0.0049586079);
     f[2][1][1] = 0.00482478490;
     f[2][1][2] = 0.0150;
     f[2][1][3] = -0.010;
     f[2][1][4] = -0.01168893870;
     f[2][1][5] = -0.013377877400;
-    for c in 6..10 {
-        f[2][1][c] = -0.015066816000;
-    }
+    f[2][1][6..10].fill(-0.015066816000);
     let f222 = [
         0.0472247850,
         0.0110,
@@ -363,15 +354,9 @@ pub fn lammps_pi_cc_knots() -> TricubicKnots<5, 5, 10> {
     f[2][2][1..9].copy_from_slice(&f222);
     f[3][0][1] = -0.05989946750;
     f[3][0][2] = -0.05989946750;
-    for c in 3..10 {
-        f[3][0][c] = 0.0049586079;
-    }
-    for c in 2..10 {
-        f[3][1][c] = -0.0624183760;
-    }
-    for c in 1..10 {
-        f[3][2][c] = -0.02235469150;
-    }
+    f[3][0][3..10].fill(0.0049586079);
+    f[3][1][2..10].fill(-0.0624183760);
+    f[3][2][1..10].fill(-0.02235469150);
     // Flat top end in N_ij, then symmetry f(i, j) = f(j, i), as LAMMPS does.
     for j in 0..4 {
         for c in 1..10 {
@@ -390,31 +375,21 @@ pub fn lammps_pi_cc_knots() -> TricubicKnots<5, 5, 10> {
     }
     let fx = &mut k.fx;
     fx[2][1][1] = -0.026250;
-    for c in 5..10 {
-        fx[2][1][c] = -0.0271880;
-    }
+    fx[2][1][5..10].fill(-0.0271880);
     fx[1][3][2] = 0.0187723882;
-    for c in 2..10 {
-        fx[2][3][c] = 0.031209;
-    }
+    fx[2][3][2..10].fill(0.031209);
     let fy = &mut k.fy;
     fy[1][2][1] = -0.026250;
-    for c in 5..10 {
-        fy[1][2][c] = -0.0271880;
-    }
+    fy[1][2][5..10].fill(-0.0271880);
     fy[3][1][2] = 0.0187723882;
-    for c in 2..10 {
-        fy[3][2][c] = 0.031209;
-    }
+    fy[3][2][2..10].fill(0.031209);
     let fz = &mut k.fz;
     fz[1][1][2] = -0.0302715;
     fz[2][1][4] = -0.0100220;
     fz[1][2][4] = -0.0100220;
     fz[2][1][5] = -0.0100220;
     fz[1][2][5] = -0.0100220;
-    for c in 4..9 {
-        fz[2][2][c] = -0.0033090;
-    }
+    fz[2][2][4..9].fill(-0.0033090);
     k
 }
 
@@ -422,8 +397,6 @@ pub fn lammps_pi_cc_knots() -> TricubicKnots<5, 5, 10> {
 pub fn lammps_t_cc_knots() -> TricubicKnots<5, 5, 10> {
     let mut k = TricubicKnots::<5, 5, 10>::zeros();
     k.f[2][2][1] = -0.035140;
-    for c in 2..10 {
-        k.f[2][2][c] = -0.0040480;
-    }
+    k.f[2][2][2..10].fill(-0.0040480);
     k
 }
