@@ -244,8 +244,6 @@ struct Row {
     energy_error: f64,
     radius_error: f64,
     stretch_error: f64,
-    iterations: u64,
-    evaluations: usize,
     termination: Termination,
     gradient_rms: f64,
 }
@@ -277,8 +275,6 @@ fn relaxed_periodic_tube(chir: (u32, u32), columns: usize, q: [usize; 2]) -> Row
         energy_error: report.energy_ev / w.atoms() - exact.energy_per_atom_ev,
         radius_error: mean - exact.radius_a,
         stretch_error: t.norm() / length - exact.axial_stretch,
-        iterations: report.iterations,
-        evaluations: report.evaluations,
         termination: report.termination,
         gradient_rms: report.gradient_rms_ev_per_a,
     }

@@ -235,8 +235,8 @@ mod tests {
                 (-3.0 * t.powi(3) + 3.0 * t * t + 3.0 * t + 1.0) / 6.0,
                 t.powi(3) / 6.0,
             ];
-            for r in 0..4 {
-                assert!((s.value[r] - expect[r]).abs() < 1e-15);
+            for (v, e) in s.value.iter().zip(expect) {
+                assert!((v - e).abs() < 1e-15);
             }
             assert_eq!(s.index, [2, 3, 4, 5]);
         }

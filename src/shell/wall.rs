@@ -337,15 +337,15 @@ impl Wall {
     pub fn scatter_add(&self, e: usize, local: &[Vec3; NODES], grad: &mut [f64]) {
         let el = &self.elements[e];
         let t = self.period_offset();
-        for k in 0..NODES {
-            let i = 3 * el.nodes[k];
+        for ((g, &node), &w) in local.iter().zip(&el.nodes).zip(&el.wraps) {
+            let i = 3 * node;
             for d in 0..3 {
-                grad[i + d] += local[k][d];
+                grad[i + d] += g[d];
             }
-            if let (Some(t), w) = (t, el.wraps[k]) {
+            if let Some(t) = t {
                 if w != 0 {
                     for d in 0..3 {
-                        grad[t + d] += w as f64 * local[k][d];
+                        grad[t + d] += w as f64 * g[d];
                     }
                 }
             }
@@ -418,12 +418,12 @@ pub fn point_kinematics(qp: &QuadraturePoint, xe: &[Vec3; NODES]) -> Option<Poin
     let mut position = Vec3::zeros();
     let mut tangents = [Vec3::zeros(); 2];
     let mut second = [Vec3::zeros(); 3];
-    for k in 0..NODES {
-        position += xe[k] * qp.value[k];
-        tangents[0] += xe[k] * qp.grad[k][0];
-        tangents[1] += xe[k] * qp.grad[k][1];
+    for (k, x) in xe.iter().enumerate() {
+        position += x * qp.value[k];
+        tangents[0] += x * qp.grad[k][0];
+        tangents[1] += x * qp.grad[k][1];
         for (s, &h) in second.iter_mut().zip(&qp.hess[k]) {
-            *s += xe[k] * h;
+            *s += x * h;
         }
     }
     let cross = tangents[0].cross(&tangents[1]);
@@ -518,11 +518,9 @@ pub fn compute_element_energy_gradient_into(
         let f1 = (t1 + x2.cross(&p)) * w;
         let f2 = (t2 + p.cross(&x1)) * w;
         let nw = n * w;
-        for k in 0..NODES {
-            let [g1, g2] = qp.grad[k];
-            let [h11, h22, h12] = qp.hess[k];
+        for ((g, &[g1, g2]), &[h11, h22, h12]) in grad.iter_mut().zip(&qp.grad).zip(&qp.hess) {
             let mn = m.xx * h11 + m.yy * h22 + 2.0 * m.xy * h12;
-            grad[k] += f1 * g1 + f2 * g2 + nw * mn;
+            *g += f1 * g1 + f2 * g2 + nw * mn;
         }
     }
     Ok(energy)
