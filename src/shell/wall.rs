@@ -16,6 +16,12 @@
 //!   dE/dx_I = sum_qp w [ N_I,1 (t_1 + x_,2 x p) + N_I,2 (t_2 + p x x_,1) + (M : N_I,ab) n ],
 //!   t_a = S_ab x_,b,  p = (v - (v . n) n) / j,  v = M_ab x_,ab,
 //! the p terms being the derivative of the unit normal inside b_ab.
+//!
+//! Data layout: the [`Wall`] is immutable after set-up and holds, per quadrature point, the
+//! 16 basis values and X-derivatives and the weight (Gauss weight times h1 h2); the 16
+//! control-point indices are stored once per element (all its points share them). The one
+//! piece of per-point state, the warm-start sublattice shift eta, lives in a caller-owned
+//! buffer ([`Wall::initial_shifts`]) so that several solvers or load steps can share a wall.
 
 use rayon::prelude::*;
 
