@@ -387,3 +387,64 @@ fn relaxation_keeps_fixed_dofs_and_lowers_the_energy() {
     .is_err());
     wrong.clear();
 }
+
+#[test]
+fn energy_is_invariant_under_rigid_motions() {
+    let w = wall((6, 4), mesh(8, 3, AxialEnds::Periodic, 9.0, [2, 2]));
+    let x = perturbed(&w, 0.03, 13);
+    let mut eta = w.initial_shifts();
+    let e0 = compute_wall_energy(&w, &x, &mut eta).unwrap();
+    let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1);
+    let shift = Vec3::new(1.5, -2.0, 0.7);
+    let mut y = x.clone();
+    let n = w.control_points();
+    for i in 0..n {
+        let p = rot * Vec3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]) + shift;
+        y[3 * i..3 * i + 3].copy_from_slice(p.as_slice());
+    }
+    // The period vector rotates but does not translate.
+    let t = rot * w.period(&x).unwrap();
+    y[3 * n..].copy_from_slice(t.as_slice());
+    let e1 = compute_wall_energy(&w, &y, &mut eta).unwrap();
+    assert!((e1 - e0).abs() < 1e-11 * e0.abs(), "{e0} vs {e1}");
+}
+
+#[test]
+fn invalid_meshes_are_errors_that_say_why() {
+    let (rebo, a0) = material();
+    let ed = || {
+        EnergyDensity::new(
+            rebo.clone(),
+            ReferenceLattice::new(*a0, Chirality::new(5, 5)),
+        )
+    };
+    let bad = [
+        mesh(2, 3, AxialEnds::Open, 10.0, [2, 2]),
+        mesh(8, 0, AxialEnds::Open, 10.0, [2, 2]),
+        mesh(8, 3, AxialEnds::Periodic, -1.0, [2, 2]),
+        mesh(8, 3, AxialEnds::Open, 10.0, [5, 2]),
+    ];
+    let expect = [
+        "at least 3",
+        "at least one knot span",
+        "must be positive",
+        "choose 1, 2, 3 or 4",
+    ];
+    for (m, e) in bad.into_iter().zip(expect) {
+        let msg = Wall::new(ed(), m).unwrap_err().to_string();
+        assert!(msg.contains(e), "{msg}");
+    }
+}
+
+#[test]
+fn collapsed_or_overstretched_surfaces_are_errors() {
+    let w = wall((5, 5), mesh(8, 3, AxialEnds::Open, 9.0, [2, 2]));
+    let mut eta = w.initial_shifts();
+    let flat = vec![0.0; w.dof_count()];
+    let e = compute_wall_energy(&w, &flat, &mut eta).unwrap_err();
+    assert!(e.to_string().contains("degenerate surface"), "{e}");
+    // Stretched by 60 %: bonds beyond the 2.0 A cutoff, a material (topology) error.
+    let x = w.cylinder(1.6 * ideal_radius(&w), 1.6);
+    let e = compute_wall_energy(&w, &x, &mut eta).unwrap_err();
+    assert!(e.to_string().contains("material failure"), "{e}");
+}
