@@ -7,7 +7,7 @@
 //!
 //! Scaling: L-BFGS's first step is the raw negative gradient (unit initial inverse Hessian),
 //! whose length in A is arbitrary. The adapter works in scaled parameters p = sigma x with
-//! sigma^2 = max |dE/dx| / first_step, so the first step moves no DOF farther than
+//! sigma^2 = max |dE/dx| / first_step, so the first trial step moves no DOF farther than
 //! `first_step_a`; afterwards L-BFGS rescales itself (gamma = s.y / y.y) and the scaling no
 //! longer matters.
 
@@ -302,4 +302,62 @@ pub fn relax_wall(
         evaluations: st.evaluations,
         termination,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::{Chirality, ReferenceLattice};
+    use crate::material::EnergyDensity;
+    use crate::potential::{default_rebo_path, Cutoff, Rebo};
+    use crate::shell::wall::{AxialEnds, WallMesh};
+
+    fn small_wall() -> Wall {
+        let rebo = Rebo::load(&default_rebo_path().unwrap(), Cutoff::MtbG2).unwrap();
+        let ed = EnergyDensity::new(rebo, ReferenceLattice::new(1.4204, Chirality::new(5, 5)));
+        let mesh = WallMesh {
+            columns: 6,
+            axial_spans: 1,
+            ends: AxialEnds::Periodic,
+            length_a: 2.5,
+            quadrature: [2, 1],
+        };
+        Wall::new(ed, mesh).unwrap()
+    }
+
+    #[test]
+    fn cost_then_gradient_at_one_point_is_one_pass() {
+        let wall = small_wall();
+        let x = wall.cylinder(3.4, 1.0);
+        let cell = RefCell::new(AdapterState {
+            eta: wall.initial_shifts(),
+            cache: None,
+            evaluations: 0,
+            scratch: vec![0.0; x.len()],
+            anchor: x.clone(),
+        });
+        let problem = WallProblem {
+            wall: &wall,
+            sigma: 2.0,
+            fixed: None,
+            state: &cell,
+        };
+        let p: Vec<f64> = x.iter().map(|v| v * 2.0).collect();
+        let e = problem.cost(&p).unwrap();
+        let g = problem.gradient(&p).unwrap();
+        assert_eq!(cell.borrow().evaluations, 1);
+        // The gradient is with respect to p = 2 x.
+        let mut eta = wall.initial_shifts();
+        let mut gx = vec![0.0; x.len()];
+        let ex = compute_wall_energy_gradient_into(&wall, &x, &mut eta, &mut gx).unwrap();
+        assert!((e - ex).abs() < 1e-12 * ex.abs());
+        for (a, b) in g.iter().zip(&gx) {
+            assert!((a - b / 2.0).abs() < 1e-12);
+        }
+        let mut q = p.clone();
+        q[0] += 1e-3;
+        problem.gradient(&q).unwrap();
+        problem.cost(&q).unwrap();
+        assert_eq!(cell.borrow().evaluations, 2);
+    }
 }

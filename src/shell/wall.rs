@@ -280,7 +280,7 @@ impl Wall {
     /// Around: a periodic cubic B-spline cannot be a circle. The control points sit on a
     /// regular n1-gon of radius rho = radius * 3 / (2 + cos(2 pi / n1)), so the surface
     /// passes through the circle at the knots ((P_{i-1} + 4 P_i + P_{i+1}) / 6 there) and
-    /// deviates between them by a relative O(n1^-4) (4e-4 at n1 = 8). Along: control rows
+    /// dips between them by a relative O(n1^-4) (1.2e-3 at n1 = 8, 6e-5 at 16). Along: control rows
     /// at the Greville abscissae, which make z exactly linear in X2.
     pub fn cylinder(&self, radius: f64, axial_stretch: f64) -> Vec<f64> {
         let n1 = self.mesh.columns;
