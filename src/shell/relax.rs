@@ -1,0 +1,363 @@
+//! Energy minimisation of a wall over its DOFs with argmin's L-BFGS and a More-Thuente line
+//! search.
+//!
+//! The adapter computes energy and gradient in one element pass and caches the last
+//! (parameters, energy, gradient): argmin's line search asks for the cost and then the
+//! gradient at the same point, which would otherwise cost two passes.
+//!
+//! Scaling: L-BFGS's first step is the raw negative gradient (unit initial inverse Hessian),
+//! whose length in A is arbitrary. The adapter works in scaled parameters p = sigma x with
+//! sigma^2 = max |dE/dx| / first_step, so the first trial step moves no DOF farther than
+//! `first_step_a`; afterwards L-BFGS rescales itself (gamma = s.y / y.y) and the scaling no
+//! longer matters.
+
+use std::cell::RefCell;
+
+use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason};
+use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::quasinewton::LBFGS;
+
+use super::wall::{compute_wall_energy_gradient_into, ShellError, Wall};
+use crate::math::Vec2;
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RelaxOptions {
+    pub max_iterations: u64,
+    /// Converged when the root mean square of the gradient over the free DOFs,
+    /// |dE/dx| / sqrt(free DOFs), is below this (eV/A). RMS rather than the Euclidean norm
+    /// so that one value serves every mesh size.
+    ///
+    /// The floor: W carries a relative round-off of ~1e-15 that is coherent over the nearly
+    /// equal quadrature points, so E is only known to ~1e-15 |E|, and an energy-based line
+    /// search stalls once the predicted decrease |g|^2 / k drops below that. On a (5,5) wall
+    /// with 64 columns (E = -290 eV) this is |g|_rms ~ 5e-9 eV/A; the energy error left at
+    /// such a gradient (|g|^2 / k) is far below any discretisation error.
+    pub gradient_rms_tolerance_ev_per_a: f64,
+    /// L-BFGS history length.
+    pub memory: usize,
+    /// Largest DOF change of the first step (A).
+    pub first_step_a: f64,
+    /// Relative width of the More-Thuente uncertainty interval at which the line search
+    /// stops.
+    pub line_search_width_tolerance: f64,
+    /// L-BFGS restarts allowed after line-search failures (see [`relax_wall`]).
+    pub max_restarts: usize,
+}
+
+impl Default for RelaxOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 2000,
+            gradient_rms_tolerance_ev_per_a: 1e-7,
+            memory: 12,
+            first_step_a: 0.02,
+            line_search_width_tolerance: 0.1,
+            max_restarts: 3,
+        }
+    }
+}
+
+/// Why the minimiser stopped.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Termination {
+    /// RMS gradient below the tolerance.
+    Converged,
+    /// The iteration cap was reached first.
+    MaxIterations,
+    /// The line search could not make progress (typically at the round-off floor of the
+    /// energy, or when a trial step left the material's domain); the message is argmin's.
+    LineSearchFailed(String),
+    /// Any other argmin termination.
+    Other(String),
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RelaxReport {
+    pub energy_ev: f64,
+    /// RMS of the gradient over the free DOFs at the returned state (eV/A).
+    pub gradient_rms_ev_per_a: f64,
+    pub free_dofs: usize,
+    /// L-BFGS iterations over all restarts.
+    pub iterations: u64,
+    pub restarts: usize,
+    /// Energy-and-gradient passes over the wall (cache hits not counted).
+    pub evaluations: usize,
+    pub termination: Termination,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RelaxError {
+    #[error(transparent)]
+    Shell(#[from] ShellError),
+    #[error("the fixed-DOF mask has {got} entries, the wall has {expected} DOFs")]
+    MaskLength { expected: usize, got: usize },
+    #[error("minimiser failed: {0}")]
+    Solver(String),
+}
+
+struct Cached {
+    x: Vec<f64>,
+    energy: f64,
+    grad: Vec<f64>,
+}
+
+struct AdapterState {
+    eta: Vec<Vec2>,
+    cache: Option<Cached>,
+    evaluations: usize,
+    scratch: Vec<f64>,
+    /// The DOFs on entry: fixed DOFs are taken from here, never through p / sigma (which
+    /// would round them).
+    anchor: Vec<f64>,
+}
+
+/// The wall as an argmin problem in scaled parameters p = sigma x. The mutable state lives
+/// outside: argmin's L-BFGS drops the problem when a line search fails.
+struct WallProblem<'a> {
+    wall: &'a Wall,
+    sigma: f64,
+    fixed: Option<&'a [bool]>,
+    state: &'a RefCell<AdapterState>,
+}
+
+impl WallProblem<'_> {
+    /// Energy and gradient with respect to x = p / sigma (fixed DOFs zeroed), cached by x.
+    fn evaluate(&self, p: &[f64]) -> Result<(f64, Vec<f64>), ShellError> {
+        let mut st = self.state.borrow_mut();
+        let AdapterState {
+            eta,
+            cache,
+            evaluations,
+            scratch,
+            anchor,
+        } = &mut *st;
+        unscale(p, self.sigma, self.fixed, anchor, scratch);
+        if let Some(c) = cache {
+            if c.x == *scratch {
+                return Ok((c.energy, c.grad.clone()));
+            }
+        }
+        let mut grad = vec![0.0; p.len()];
+        let energy = compute_wall_energy_gradient_into(self.wall, scratch, eta, &mut grad)?;
+        if let Some(fixed) = self.fixed {
+            for (g, &f) in grad.iter_mut().zip(fixed) {
+                if f {
+                    *g = 0.0;
+                }
+            }
+        }
+        *evaluations += 1;
+        *cache = Some(Cached {
+            x: scratch.clone(),
+            energy,
+            grad: grad.clone(),
+        });
+        Ok((energy, grad))
+    }
+}
+
+impl CostFunction for WallProblem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, p: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        Ok(self.evaluate(p)?.0)
+    }
+}
+
+impl Gradient for WallProblem<'_> {
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, p: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
+        let (_, g) = self.evaluate(p)?;
+        Ok(g.into_iter().map(|g| g / self.sigma).collect())
+    }
+}
+
+/// x = p / sigma on the free DOFs, the anchor on the fixed ones.
+fn unscale(p: &[f64], sigma: f64, fixed: Option<&[bool]>, anchor: &[f64], x: &mut [f64]) {
+    for (i, (x, p)) in x.iter_mut().zip(p).enumerate() {
+        *x = match fixed {
+            Some(f) if f[i] => anchor[i],
+            _ => p / sigma,
+        };
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Minimise the wall energy over `dofs` (updated in place), keeping the DOFs with
+/// `fixed[i] == true` at their values. `eta` is the per-quadrature-point warm start.
+///
+/// argmin's L-BFGS keeps every curvature pair, also those with s.y <= 0 that an inexact
+/// line search can leave near the round-off floor; the next direction may then not descend
+/// and the line search stops. Such a stop restarts L-BFGS from the current point with an
+/// empty history (at most `max_restarts` times, and only while the gradient keeps falling);
+/// the report records the restarts and the final reason.
+pub fn relax_wall(
+    wall: &Wall,
+    dofs: &mut [f64],
+    eta: &mut Vec<Vec2>,
+    fixed: Option<&[bool]>,
+    options: &RelaxOptions,
+) -> Result<RelaxReport, RelaxError> {
+    if let Some(f) = fixed {
+        if f.len() != wall.dof_count() {
+            return Err(RelaxError::MaskLength {
+                expected: wall.dof_count(),
+                got: f.len(),
+            });
+        }
+    }
+    let free_dofs = fixed.map_or(dofs.len(), |f| f.iter().filter(|&&f| !f).count());
+    // Euclidean tolerance, as argmin's L-BFGS tests it.
+    let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
+    let cell = RefCell::new(AdapterState {
+        eta: std::mem::take(eta),
+        cache: None,
+        evaluations: 0,
+        scratch: vec![0.0; dofs.len()],
+        anchor: dofs.to_vec(),
+    });
+    let problem = |sigma| WallProblem {
+        wall,
+        sigma,
+        fixed,
+        state: &cell,
+    };
+    let mut iterations = 0;
+    let mut restarts = 0;
+    let mut last_stop = None;
+    let mut previous_norm = f64::INFINITY;
+    let (energy, gradient_norm, termination) = loop {
+        let (energy, g) = problem(1.0).evaluate(dofs)?;
+        let gradient_norm = norm(&g);
+        let stop = if gradient_norm < tol {
+            Some(Termination::Converged)
+        } else if iterations >= options.max_iterations {
+            Some(Termination::MaxIterations)
+        } else if let Some(last) = &last_stop {
+            // Restart only while it pays off.
+            (restarts >= options.max_restarts || gradient_norm >= previous_norm).then(|| match last
+            {
+                Termination::Converged => {
+                    Termination::Other("argmin converged above the tolerance".into())
+                }
+                other => other.clone(),
+            })
+        } else {
+            None
+        };
+        if let Some(stop) = stop {
+            break (energy, gradient_norm, stop);
+        }
+        if last_stop.is_some() {
+            restarts += 1;
+        }
+        previous_norm = gradient_norm;
+        let gmax = g.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let sigma = (gmax / options.first_step_a).sqrt();
+        let p0: Vec<f64> = dofs.iter().map(|x| x * sigma).collect();
+        // The width tolerance of L-BFGS-B's dcsrch (0.1, Zhu et al. 1997) rather than argmin's
+        // 1e-10: an uncertainty interval that fine only buys evaluations at the noise floor.
+        let linesearch = MoreThuenteLineSearch::new()
+            .with_width_tolerance(options.line_search_width_tolerance)
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let solver = LBFGS::new(linesearch, options.memory)
+            .with_tolerance_grad(tol / sigma)
+            .and_then(|s| s.with_tolerance_cost(0.0))
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let result = Executor::new(problem(sigma), solver)
+            .configure(|s| s.param(p0).max_iters(options.max_iterations - iterations))
+            .run()
+            .map_err(|e| RelaxError::Solver(e.to_string()))?;
+        let state = result.state();
+        iterations += state.get_iter();
+        // The last iterate; after a failed line search argmin has dropped it, and the best
+        // (lowest-energy) iterate is the last accepted one.
+        let p = state
+            .get_param()
+            .or(state.get_best_param())
+            .ok_or_else(|| RelaxError::Solver("argmin returned no parameter vector".into()))?;
+        unscale(p, sigma, fixed, &cell.borrow().anchor, dofs);
+        last_stop = match state.get_termination_reason() {
+            Some(TerminationReason::SolverConverged) => Some(Termination::Converged),
+            Some(TerminationReason::MaxItersReached) => Some(Termination::MaxIterations),
+            Some(TerminationReason::SolverExit(msg)) => {
+                Some(Termination::LineSearchFailed(msg.clone()))
+            }
+            Some(other) => Some(Termination::Other(other.text().to_string())),
+            None => Some(Termination::Other("not terminated".into())),
+        };
+    };
+    let st = cell.into_inner();
+    *eta = st.eta;
+    Ok(RelaxReport {
+        energy_ev: energy,
+        gradient_rms_ev_per_a: gradient_norm / (free_dofs.max(1) as f64).sqrt(),
+        free_dofs,
+        iterations,
+        restarts,
+        evaluations: st.evaluations,
+        termination,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::{Chirality, ReferenceLattice};
+    use crate::material::EnergyDensity;
+    use crate::potential::{default_rebo_path, Cutoff, Rebo};
+    use crate::shell::wall::{AxialEnds, WallMesh};
+
+    fn small_wall() -> Wall {
+        let rebo = Rebo::load(&default_rebo_path().unwrap(), Cutoff::MtbG2).unwrap();
+        let ed = EnergyDensity::new(rebo, ReferenceLattice::new(1.4204, Chirality::new(5, 5)));
+        let mesh = WallMesh {
+            columns: 6,
+            axial_spans: 1,
+            ends: AxialEnds::Periodic,
+            length_a: 2.5,
+            quadrature: [2, 1],
+        };
+        Wall::new(ed, mesh).unwrap()
+    }
+
+    #[test]
+    fn cost_then_gradient_at_one_point_is_one_pass() {
+        let wall = small_wall();
+        let x = wall.cylinder(3.4, 1.0);
+        let cell = RefCell::new(AdapterState {
+            eta: wall.initial_shifts(),
+            cache: None,
+            evaluations: 0,
+            scratch: vec![0.0; x.len()],
+            anchor: x.clone(),
+        });
+        let problem = WallProblem {
+            wall: &wall,
+            sigma: 2.0,
+            fixed: None,
+            state: &cell,
+        };
+        let p: Vec<f64> = x.iter().map(|v| v * 2.0).collect();
+        let e = problem.cost(&p).unwrap();
+        let g = problem.gradient(&p).unwrap();
+        assert_eq!(cell.borrow().evaluations, 1);
+        // The gradient is with respect to p = 2 x.
+        let mut eta = wall.initial_shifts();
+        let mut gx = vec![0.0; x.len()];
+        let ex = compute_wall_energy_gradient_into(&wall, &x, &mut eta, &mut gx).unwrap();
+        assert!((e - ex).abs() < 1e-12 * ex.abs());
+        for (a, b) in g.iter().zip(&gx) {
+            assert!((a - b / 2.0).abs() < 1e-12);
+        }
+        let mut q = p.clone();
+        q[0] += 1e-3;
+        problem.gradient(&q).unwrap();
+        problem.cost(&q).unwrap();
+        assert_eq!(cell.borrow().evaluations, 2);
+    }
+}
