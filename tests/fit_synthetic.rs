@@ -189,3 +189,27 @@ fn inconsistent_pre_strain_is_an_error() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_slip_ends_the_fit_window_even_without_a_force_drop() {
+    use cntqc::calibration::fit::{select, FitEndReason};
+    use cntqc::calibration::records::read_record;
+    use cntqc::calibration::{BridgeType, Mode};
+    let dir = common::TempDir::new("slip");
+    common::write_all(dir.path());
+    let shear = dir.path().join("sp3_shear.csv");
+    let mut text = std::fs::read_to_string(&shear).unwrap();
+    // Lower the energy of one increment in the middle by 1 eV: a slip.
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let k = lines.len() / 2;
+    let mut cols: Vec<String> = lines[k].split(',').map(str::to_owned).collect();
+    let e: f64 = cols[2].parse().unwrap();
+    cols[2] = format!("{:.8}", e - 1.0);
+    lines[k] = cols.join(",");
+    text = lines.join("\n") + "\n";
+    std::fs::write(&shear, text).unwrap();
+    let rec = read_record(dir.path(), BridgeType::Sp3, Mode::Shear).unwrap();
+    let sel = select(&rec, &[]).unwrap();
+    assert_eq!(sel.end_reason, FitEndReason::EnergyDrop);
+    assert_eq!(sel.end_increment, Some(k - 1));
+}

@@ -12,7 +12,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DECK_DIR = REPO_ROOT / "lammps_inputs"
-DECKS = {"relax": "relax.lmp", "frozen": "relax.lmp", "pull": "pull.lmp", "shear": "shear.lmp"}
+DECKS = {"relax": "relax.lmp", "pristine": "relax.lmp", "frozen": "relax.lmp", "pull": "pull.lmp", "shear": "shear.lmp"}
 
 _INDEX = re.compile(r"^\s*variable\s+(\w+)\s+index\s+(\S+)")
 _DEFINED = re.compile(r"\bvariable\s+(\w+)\s+(?:index|equal|atom|string|loop|internal|"

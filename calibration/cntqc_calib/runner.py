@@ -1,8 +1,11 @@
 """Stage one runner: build, relax, load, parse, write the calibration records.
 
-Per bridge type four LAMMPS runs: `relax` (the built structure, relax.lmp), `frozen` (the
-built structure with the walls held, relax.lmp with freeze_walls = 1: e_walls_frozen_ev), and
-one loading run per mode from the relaxed structure (pull.lmp, shear.lmp). Independent runs go
+Per bridge type five LAMMPS runs (all relax.lmp but the loads): `relax` (the built structure,
+free), `pristine` (each wall relaxed on its own, bridge atoms held: the undeformed walls),
+`frozen` (from the pristine walls, only the bridge and the atoms within 3 A of it relaxed:
+e_walls_frozen_ev, so e_walls_frozen_ev - e_relaxed_ev is the pre-strain energy the walls
+release around the bridge), and one loading run per mode from the relaxed structure
+(pull.lmp, shear.lmp). Independent runs go
 side by side (one `lmp` process each: two single-rank runs beat one `mpirun -np 2`), and every
 run is cached under `calibration/runs/<hash>/` (see cache.py).
 """
@@ -70,7 +73,7 @@ def utc_now() -> str:
 @dataclass
 class Job:
     bridge: str
-    kind: str  # relax | frozen | pull | shear
+    kind: str  # relax | pristine | frozen | pull | shear
     inputs: dict[str, Path]  # name in the run directory -> source file
     variables: dict[str, str]
     potentials: dict[str, PotentialFile] = field(default_factory=dict)  # -var name -> file
@@ -349,11 +352,24 @@ class Report:
     seconds: float
 
 
-def _relax_variables(bridge: str, frozen: bool) -> dict[str, str]:
-    v = {"data_file": "structure.data", "out_data": "frozen.data" if frozen else "relaxed.data"}
-    if bridge.startswith("sp2"):
+def _relax_variables(bridge: str, kind: str) -> dict[str, str]:
+    """relax: the free bridged tube. pristine: each wall relaxed on its own (no interaction
+    across molecules, bridge atoms held), the undeformed-walls reference. frozen: from the
+    pristine walls, only the bridge atoms and the atoms within mobile_radius of them relaxed
+    with every interaction on: e_walls_frozen_ev."""
+    data_in = "pristine.data" if kind == "frozen" else "structure.data"
+    v = {"data_file": data_in, "out_data": f"{'relaxed' if kind == 'relax' else kind}.data"}
+    # sp2: the stock-REBO pre-relaxation forms the reconstructed vacancies. Not in the frozen
+    # run: from the pristine walls its switching zone would let the pre-placed cross bond
+    # (below 2.0 A) go before MTB-G2 takes over.
+    if bridge.startswith("sp2") and kind != "frozen":
         v["prerelax"] = "1"
-    if frozen:
+    if kind == "pristine":
+        # Isolated walls feel nothing of each other: both centres of mass stay on the axis.
+        v["isolate_walls"] = "1"
+        v["hold_bridge"] = "1"
+        v["center_walls"] = "2"
+    if kind == "frozen":
         v["freeze_walls"] = "1"
     return v
 
@@ -391,12 +407,13 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
         structures[b] = data
         outcomes[b] = BridgeOutcome(b, built.topology)
 
-    def relax_job(b: str, frozen: bool) -> Job:
+    def relax_job(b: str, kind: str, pristine: Path | None = None) -> Job:
         pots = {"potential": pot}
-        if b.startswith("sp2"):
+        if b.startswith("sp2") and kind != "frozen":
             pots["prerelax_potential"] = stock
-        return Job(b, "frozen" if frozen else "relax", {"structure.data": structures[b]},
-                   _relax_variables(b, frozen), pots, opts.deck_dir)
+        inputs = {"pristine.data": pristine} if kind == "frozen" else \
+            {"structure.data": structures[b]}
+        return Job(b, kind, inputs, _relax_variables(b, kind), pots, opts.deck_dir)
 
     def load_job(b: str, mode: str, relaxed: Path) -> Job:
         return Job(b, mode, {"relaxed.data": relaxed},
@@ -405,7 +422,7 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
 
     progress = Progress(progress_stream)
     for b in opts.bridges:
-        for kind in ("relax", "frozen", *opts.modes):
+        for kind in ("relax", "pristine", "frozen", *opts.modes):
             progress.add(f"{b}/{kind}", _max_disp(kind, opts.deck_dir))
     executor = Executor(lmp, runs_dir, opts.force, progress)
     futures: dict[Future, Job] = {}
@@ -416,9 +433,9 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
             futures[pool.submit(executor.run, job)] = job
 
         for b in opts.bridges:
-            submit(relax_job(b, frozen=False))
+            submit(relax_job(b, "relax"))
         for b in opts.bridges:
-            submit(relax_job(b, frozen=True))
+            submit(relax_job(b, "pristine"))
         try:
             while futures:
                 done, _ = wait(list(futures), return_when=FIRST_COMPLETED)
@@ -433,6 +450,9 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
                         _skip_dependants(job, opts, progress)
                         continue
                     out.results[job.kind] = res
+                    if job.kind == "pristine":
+                        submit(relax_job(job.bridge, "frozen", res.run_dir / "pristine.data"))
+                        continue
                     if job.kind in ("relax", "frozen"):
                         name = "relaxed.data" if job.kind == "relax" else "frozen.data"
                         data = res.run_dir / name
@@ -445,11 +465,11 @@ def run_calibration(opts: Options, progress_stream=None) -> Report:
                             failed_bridges.add(job.bridge)
                             _skip_dependants(job, opts, progress)
                             continue
-                        if job.kind == "frozen" and out.topology.reconstruction_bonds:
-                            lengths = ", ".join(f"{frame.distance(p, q):.2f}"
-                                                for p, q in out.topology.reconstruction_bonds)
+                        far = [frame.distance(p, q) for p, q in out.topology.reconstruction_bonds]
+                        if job.kind == "frozen" and any(d > 2.0 for d in far):
+                            lengths = ", ".join(f"{d:.2f}" for d in far)
                             warnings.append(
-                                f"{job.name}: with the walls held at their built positions the "
+                                f"{job.name}: with the walls held at their pristine positions the "
                                 f"vacancies do not reconstruct (reconstruction pairs at {lengths}"
                                 " A); e_walls_frozen_ev includes that.")
                         if job.kind == "relax":
@@ -513,7 +533,8 @@ def _metadata(bridge: str, mode: str, out: BridgeOutcome, an: LoadAnalysis, tube
               opts: Options, lmp: LammpsInfo, pot: PotentialFile, git_rev: str) -> dict:
     topo = out.topology
     frozen = out.results["frozen"].log.done.fields["energy_ev"]
-    combined = manifest_hash({k: out.results[k].input_hash for k in ("relax", "frozen", mode)})
+    combined = manifest_hash({k: out.results[k].input_hash
+                              for k in ("relax", "pristine", "frozen", mode)})
     return {
         "bridge": bridge,
         "mode": mode,
@@ -544,7 +565,7 @@ def summary_table(report: Report) -> str:
             f"{'break_disp_A':>12s} {'elastic_lim_A':>13s} {'force_drops_A':>16s} {'unconv':>6s}")
     lines = [head]
     for b, out in report.outcomes.items():
-        for kind in ("relax", "frozen", "pull", "shear"):
+        for kind in ("relax", "pristine", "frozen", "pull", "shear"):
             res = out.results.get(kind)
             if res is None:
                 continue

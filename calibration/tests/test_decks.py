@@ -81,8 +81,12 @@ def test_minimiser_settings(kind):
 
 
 def test_wall_exclusion_only_while_loading():
-    assert "exclude" not in "\n".join(l for l in _text("relax").splitlines()
-                                      if not l.lstrip().startswith("#"))
+    # In relax.lmp the only exclusion is the isolated-walls switch of the pristine run,
+    # where walls do not interact at all; a free relaxation of interacting walls has none.
+    code = [l for l in _text("relax").splitlines()
+            if "exclude" in l and not l.lstrip().startswith("#")]
+    assert code == ['if "${isolate_walls} == 1" then "neigh_modify exclude molecule/inter all"']
+    assert "variable isolate_walls      index 0" in _text("relax")
     for kind in ("pull", "shear"):
         assert 'neigh_modify exclude type 1 2' in _text(kind)
 
@@ -102,8 +106,8 @@ def test_pull_and_shear_share_the_loading_loop():
 
 def test_runner_variables_are_declared():
     for bridge in ("sp3", "sp2_parallel"):
-        for frozen in (False, True):
-            v = _relax_variables(bridge, frozen)
+        for kind in ("relax", "pristine", "frozen"):
+            v = _relax_variables(bridge, kind)
             v["potential"] = "x"
             check_variables(deck_path("relax"), v)
     for kind in ("pull", "shear"):

@@ -19,14 +19,15 @@ from conftest import SHORT_TUBE
 from test_records import contract_json_fields
 
 
-def _relax(bridge, tmp_path, lmp_info, mtb, stock, frozen=False):
+def _relax(bridge, tmp_path, lmp_info, mtb, stock, kind="relax", data=None):
     built = build(bridge, SHORT_TUBE)
-    data, _ = write_structure(built, tmp_path / f"{bridge}.data")
+    if data is None:
+        data, _ = write_structure(built, tmp_path / f"{bridge}.data")
     pots = {"potential": mtb}
     if bridge.startswith("sp2"):
         pots["prerelax_potential"] = stock
-    job = Job(bridge, "frozen" if frozen else "relax", {"structure.data": data},
-              _relax_variables(bridge, frozen), pots)
+    name = "pristine.data" if kind == "frozen" else "structure.data"
+    job = Job(bridge, kind, {name: data}, _relax_variables(bridge, kind), pots)
     res = Executor(lmp_info, tmp_path / "runs").run(job)
     return built, res
 
@@ -59,9 +60,16 @@ def test_bridge_forms_in_a_real_relaxation(bridge, tmp_path, lmp_info, mtb_poten
 
 def test_frozen_walls_hold_all_but_the_bridge_site(tmp_path, lmp_info, mtb_potential,
                                                    stock_potential, sp3_relaxed):
-    built, res = _relax("sp3", tmp_path, lmp_info, mtb_potential, stock_potential, frozen=True)
+    built, pristine = _relax("sp3", tmp_path, lmp_info, mtb_potential, stock_potential,
+                             kind="pristine")
+    ref = read_data(pristine.run_dir / "pristine.data")
+    (x,) = built.topology.bridge_ids
+    # The pristine walls relaxed on their own; the held bridge atom did not move.
+    assert np.linalg.norm(ref.positions[ref.index(x)] - built.atoms.positions[x - 1]) < 1e-9
+    _, res = _relax("sp3", tmp_path, lmp_info, mtb_potential, stock_potential, kind="frozen",
+                    data=pristine.run_dir / "pristine.data")
     frame = read_data(res.run_dir / "frozen.data")
-    start = built.atoms.positions
+    start = ref.positions
     (x,) = built.topology.bridge_ids
     d = start - start[x - 1]
     d -= built.atoms.cell.lengths() * np.round(d / built.atoms.cell.lengths())

@@ -6,11 +6,12 @@
 //! ΔE(s) = E(s) - E(0) the atomistic pulling energy above the relaxed state (increment 0).
 //!
 //! * **Pre-strain energy.** E_pre = `e_walls_frozen_ev` - `e_relaxed_ev` of the pulling
-//!   record: the energy of the bridged tube with every wall atom held at its built (undeformed)
-//!   position and only the bridge and its 3 A neighbourhood relaxed, minus the energy of the
-//!   fully relaxed tube. It is the energy the bridge stores because the walls are not allowed
-//!   to deform around it, which is exactly what the continuum reference state (walls
-//!   undeformed, gap d) must carry. It must be positive.
+//!   record: the energy of the bridged tube with the walls undeformed by the bridge (each wall
+//!   first relaxed on its own, with no interaction across walls; then only the bridge atoms
+//!   and the wall atoms within 3 A of them relaxed, see calibration/RECORDS.md), minus the
+//!   energy of the fully relaxed tube. It is the energy the walls release when they may
+//!   deform around the bridge, the atomistic counterpart of the continuum reference state
+//!   (walls undeformed, gap d). It must be positive.
 //! * **r_0 and k_r** are the least-squares solution of the pulling curve under the exact
 //!   constraint that the reference state carries E_pre:
 //!
@@ -45,8 +46,10 @@
 //!   increment.
 //!
 //! Only converged increments (`converged == true`) before the fit end enter the fits: the fit
-//! end is the first increment flagged `broken` or the first large force drop, whichever comes
-//! first. Excluded increments are counted and reported.
+//! end is the first increment flagged `broken`, the first large force drop, or the first
+//! energy decrease of more than [`ENERGY_DROP_EV`] (a slip under monotonic loading, as in the
+//! sp2-perpendicular shear), whichever comes first. Excluded increments are counted and
+//! reported.
 
 use super::law::{BridgeLaw, ShearGeometry};
 use super::records::{self, Increment, Record, RecordsError};
@@ -107,6 +110,10 @@ pub enum FitEndReason {
     BreakFlag,
     /// The first large force drop (before any `broken` flag).
     ForceDrop,
+    /// The first increment whose energy falls below the previous one by more than
+    /// [`ENERGY_DROP_EV`]: under monotonic loading an irreversible event (a slip or a bond
+    /// rearrangement of the bridge) that need not show as a force drop.
+    EnergyDrop,
     /// No break: every increment of the record is eligible.
     EndOfRecord,
 }
@@ -537,6 +544,10 @@ fn check_reported_drops(record: &Record, found: &[ForceDrop], warnings: &mut Vec
     }
 }
 
+/// An energy decrease larger than this between consecutive increments (eV) ends a fit
+/// window ([`FitEndReason::EnergyDrop`]).
+pub const ENERGY_DROP_EV: f64 = 0.05;
+
 /// The increments of a record that enter its fit (see the module documentation).
 pub fn select(record: &Record, drops: &[ForceDrop]) -> Result<Selection, CurveFitError> {
     let rows = &record.increments;
@@ -544,12 +555,24 @@ pub fn select(record: &Record, drops: &[ForceDrop]) -> Result<Selection, CurveFi
         return Err(CurveFitError::ReferenceNotConverged);
     }
     let first_drop = drops.first().map(|d| d.increment);
-    let (end_increment, end_reason) = match (record.meta.break_increment, first_drop) {
+    let (mut end_increment, mut end_reason) = match (record.meta.break_increment, first_drop) {
         (Some(b), Some(d)) if d < b => (Some(d), FitEndReason::ForceDrop),
         (Some(b), _) => (Some(b), FitEndReason::BreakFlag),
         (None, Some(d)) => (Some(d), FitEndReason::ForceDrop),
         (None, None) => (None, FitEndReason::EndOfRecord),
     };
+    // Between converged increments only: an unconverged one carries no reliable energy.
+    let converged: Vec<_> = rows.iter().filter(|r| r.converged).collect();
+    let energy_drop = converged
+        .windows(2)
+        .find(|w| w[1].energy_ev < w[0].energy_ev - ENERGY_DROP_EV)
+        .map(|w| w[1].increment);
+    if let Some(e) = energy_drop {
+        if end_increment.is_none_or(|b| e < b) {
+            end_increment = Some(e);
+            end_reason = FitEndReason::EnergyDrop;
+        }
+    }
     let end = end_increment.unwrap_or(rows.len()).min(rows.len());
     let e0 = rows[0].energy_ev;
     let points = rows[..end]
