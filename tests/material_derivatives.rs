@@ -276,3 +276,42 @@ fn both_sublattices_have_the_same_site_energy() {
         assert!((a - b).abs() < 1e-13, "{kind:?}: {a} vs {b}");
     }
 }
+
+#[test]
+fn reverse_mode_site_gradient_matches_forward_mode_ad() {
+    use nalgebra::SVector;
+    let ed = density(Cutoff::MtbG2, Chirality::new(6, 4));
+    let mut rng = Rng::new(91);
+    for kind in [Kind::Generic, Kind::StronglyCurved, Kind::NearUmbilic] {
+        for _ in 0..4 {
+            let (c, k, eta) = random_state(&mut rng, kind);
+            let fast = ed.evaluate_at_shift(c, k, eta).unwrap();
+            let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
+            let (w, g) = num_dual::gradient(
+                |x| ed.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
+                &x,
+            )
+            .unwrap();
+            let fast_g = [
+                0.5 * fast.s.xx,
+                0.5 * fast.s.yy,
+                fast.s.xy,
+                fast.m.xx,
+                fast.m.yy,
+                2.0 * fast.m.xy,
+                fast.w_eta.x,
+                fast.w_eta.y,
+            ];
+            assert!((fast.w - w).abs() < 1e-13 * w.abs(), "{kind:?}");
+            let scale = g.amax();
+            for i in 0..8 {
+                assert!(
+                    (fast_g[i] - g[i]).abs() < 1e-11 * scale,
+                    "{kind:?} {i}: {} vs {}",
+                    fast_g[i],
+                    g[i]
+                );
+            }
+        }
+    }
+}

@@ -313,7 +313,10 @@ fn relaxed_tubes_converge_to_the_exact_tube_at_fourth_order() {
             );
             assert_eq!(r.termination, Termination::Converged);
             assert!(r.gradient_rms < 1e-8);
-            if i > 0 {
+            // Rates only where the coarser error is well above the floor the minimiser
+            // reaches on the finest mesh (about 1e-8 here, set by round-off in W): there
+            // the sign of a 4e-9 A radius error is noise.
+            if i > 0 && f64::abs(rows[i - 1].radius_error) > 1e-7 {
                 assert!(
                     rate(|r| r.energy_error) > 3.7,
                     "{chir:?} n1 = {}",
@@ -325,6 +328,7 @@ fn relaxed_tubes_converge_to_the_exact_tube_at_fourth_order() {
                     r.columns
                 );
             }
+            assert!(r.energy_error.abs() < 2e-4 && r.radius_error.abs() < 5e-5);
         }
         let fine = &rows[2];
         assert!(fine.energy_error.abs() < 5e-7 && fine.radius_error.abs() < 2e-7);

@@ -134,17 +134,29 @@ impl EnergyDensity {
     }
 
     /// W and all its first derivatives at a fixed shift.
+    ///
+    /// Fully bonded sites (the common case) take the fast route: the neighbourhood is mapped
+    /// with forward-mode duals over the eight inputs, and the site energy is differentiated
+    /// in reverse mode with respect to the nine neighbour vectors
+    /// ([`Rebo::site_energy_gradient`]); the two are contracted. Otherwise forward-mode AD
+    /// runs through everything.
     pub fn evaluate_at_shift(
         &self,
         c: Sym2,
         k: Sym2,
         eta: Vec2,
     ) -> Result<Evaluation, MaterialError> {
-        let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
-        let (w, g) = gradient(
-            |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
-            &x,
-        )?;
+        let (w, g) = match self.gradient_fast(c, k, eta)? {
+            Some(wg) => wg,
+            None => {
+                let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
+                let (w, g) = gradient(
+                    |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
+                    &x,
+                )?;
+                (w, g.into())
+            }
+        };
         if !w.is_finite() || g.iter().any(|v| !v.is_finite()) {
             return Err(MaterialError::NotFinite {
                 c,
@@ -162,6 +174,54 @@ impl EnergyDensity {
             w_eta: Vec2::new(g[6], g[7]),
             newton_steps: 0,
         })
+    }
+
+    /// W and dW/d(C, K, eta) by forward-mode kinematics and the reverse-mode site energy;
+    /// `None` if the site is not fully bonded.
+    fn gradient_fast(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta: Vec2,
+    ) -> Result<Option<(f64, [f64; 8])>, MaterialError> {
+        type D8 = num_dual::DualSVec64<8>;
+        let x = [c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y];
+        let v: [D8; 8] = std::array::from_fn(|i| {
+            let mut d = D8::from_re(x[i]);
+            d.eps = num_dual::Derivative::derivative_generic(
+                nalgebra::Const::<8>,
+                nalgebra::Const::<1>,
+                i,
+            );
+            d
+        });
+        let (first, second) =
+            self.neighbourhood([v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7]])?;
+        let re = |p: &GVec3<D8>| GVec3::new(p.x.re, p.y.re, p.z.re);
+        let f_re: [GVec3<f64>; 3] = std::array::from_fn(|m| re(&first[m]));
+        let s_re: [[GVec3<f64>; 2]; 3] =
+            std::array::from_fn(|m| [re(&second[m][0]), re(&second[m][1])]);
+        let Some(sg) = self.rebo.site_energy_gradient(&f_re, &s_re)? else {
+            return Ok(None);
+        };
+        let mut g = [0.0; 8];
+        let mut add = |p: &GVec3<D8>, bar: &crate::math::Vec3| {
+            for (comp, b) in [(&p.x, bar.x), (&p.y, bar.y), (&p.z, bar.z)] {
+                let d = comp
+                    .eps
+                    .unwrap_generic(nalgebra::Const::<8>, nalgebra::Const::<1>);
+                for (gi, di) in g.iter_mut().zip(d.iter()) {
+                    *gi += b * di;
+                }
+            }
+        };
+        for m in 0..3 {
+            add(&first[m], &sg.first[m]);
+            add(&second[m][0], &sg.second[m][0]);
+            add(&second[m][1], &sg.second[m][1]);
+        }
+        let area = self.lattice.area_per_atom();
+        Ok(Some((sg.energy / area, g.map(|v| v / area))))
     }
 
     /// Relax the shift by Newton's method from `eta0` (warm start) at fixed (C, K).
@@ -249,7 +309,7 @@ impl EnergyDensity {
         if e.w_eta.norm() < SHIFT_TOL {
             return Ok(e);
         }
-        if let Some(h_inv) = self.shift_hessian(c, k, *eta_guess)?.and_then(|h| {
+        if let Some(h_inv) = self.shift_hessian_fd(c, k, &e)?.and_then(|h| {
             (h[(0, 0)] > 0.0 && h.determinant() > 0.0)
                 .then(|| h.try_inverse())
                 .flatten()
@@ -276,19 +336,27 @@ impl EnergyDensity {
         Ok(e)
     }
 
-    /// d^2 W / d eta^2 at fixed (C, K); `None` if it is not finite.
-    fn shift_hessian(
+    /// d^2 W / d eta^2 at fixed (C, K) by forward differences of the exact dW/deta of `e`
+    /// (two gradient evaluations, cheaper than second-order AD); only the chord-Newton
+    /// iteration uses it, so its O(h) error slows convergence slightly and never changes the
+    /// converged shift. `None` if it is not finite.
+    fn shift_hessian_fd(
         &self,
         c: Sym2,
         k: Sym2,
-        eta: Vec2,
+        e: &Evaluation,
     ) -> Result<Option<nalgebra::Matrix2<f64>>, MaterialError> {
-        let cc = c.as_array();
-        let kk = k.as_array();
-        let (_, _, h) = hessian(
-            |e| self.w_at(cc.map(|v| v.into()), kk.map(|v| v.into()), [e[0], e[1]]),
-            &SVector::<f64, 2>::from([eta.x, eta.y]),
-        )?;
+        const H: f64 = 1e-6;
+        let gx = self
+            .evaluate_at_shift(c, k, e.eta + Vec2::new(H, 0.0))?
+            .w_eta;
+        let gy = self
+            .evaluate_at_shift(c, k, e.eta + Vec2::new(0.0, H))?
+            .w_eta;
+        let hxx = (gx.x - e.w_eta.x) / H;
+        let hyy = (gy.y - e.w_eta.y) / H;
+        let hxy = 0.5 * ((gx.y - e.w_eta.y) + (gy.x - e.w_eta.x)) / H;
+        let h = nalgebra::Matrix2::new(hxx, hxy, hxy, hyy);
         Ok(h.iter().all(|v| v.is_finite()).then_some(h))
     }
 

@@ -400,3 +400,125 @@ pub fn lammps_t_cc_knots() -> TricubicKnots<5, 5, 10> {
     k.f[2][2][2..10].fill(-0.0040480);
     k
 }
+
+/// Reverse-mode (adjoint) gradient of [`Rebo::site_energy`] for a fully bonded site, the
+/// common case (every bond below rcmin, so the weights are 1 and pi^rc and T are constants).
+/// Returns `None` when some bond is in the switching zone; the caller then differentiates
+/// the general expression by forward-mode AD. Tested against that AD result.
+pub struct SiteGradient {
+    pub energy: f64,
+    pub first: [crate::math::Vec3; 3],
+    pub second: [[crate::math::Vec3; 2]; 3],
+}
+
+impl Rebo {
+    pub fn site_energy_gradient(
+        &self,
+        first: &[GVec3<f64>; 3],
+        second: &[[GVec3<f64>; 2]; 3],
+    ) -> Result<Option<SiteGradient>, TopologyError> {
+        use crate::math::Vec3;
+        use num_dual::Dual64;
+        self.check_topology(first, second)?;
+        let n: [Vec3; 3] = std::array::from_fn(|m| first[m].re());
+        let s: [[Vec3; 2]; 3] = std::array::from_fn(|m| [second[m][0].re(), second[m][1].re()]);
+        let r: [f64; 3] = std::array::from_fn(|m| n[m].norm());
+        let rjl: [[Vec3; 2]; 3] = std::array::from_fn(|m| [s[m][0] - n[m], s[m][1] - n[m]]);
+        let djl: [[f64; 2]; 3] = std::array::from_fn(|m| [rjl[m][0].norm(), rjl[m][1].norm()]);
+        if r.iter()
+            .chain(djl.iter().flatten())
+            .any(|&v| v >= self.rcmin)
+        {
+            return Ok(None);
+        }
+        let pi_rc = self.pi_cc.f[2][2][9];
+        let t = self.t_cc.f[2][2][9];
+        let g = |c: f64| {
+            let v = self.angle(Dual64::new(c, 1.0));
+            (v.re, v.eps)
+        };
+        // cos(u, v) and its gradients in u and v.
+        let cosine = |u: &Vec3, v: &Vec3| {
+            let (lu, lv) = (u.norm(), v.norm());
+            let c = u.dot(v) / (lu * lv);
+            (
+                c,
+                v / (lu * lv) - u * (c / (lu * lu)),
+                u / (lu * lv) - v * (c / (lv * lv)),
+            )
+        };
+        let mut gn = [Vec3::zeros(); 3];
+        let mut gs = [[Vec3::zeros(); 2]; 3];
+        let mut energy = 0.0;
+        for m in 0..3 {
+            let (k1, k2) = others(m);
+            let rij = n[m];
+            let rik = [n[k1], n[k2]];
+            let ks = [k1, k2];
+            let vr = self.repulsive(Dual64::new(r[m], 1.0));
+            let va = self.attractive(Dual64::new(r[m], 1.0));
+            // Angles at i (j-i-k) and at j (i-j-l).
+            let ci: [(f64, Vec3, Vec3); 2] = std::array::from_fn(|a| cosine(&rij, &rik[a]));
+            let cj: [(f64, Vec3, Vec3); 2] = std::array::from_fn(|b| cosine(&(-rij), &rjl[m][b]));
+            let gi: [(f64, f64); 2] = std::array::from_fn(|a| g(ci[a].0));
+            let gj: [(f64, f64); 2] = std::array::from_fn(|b| g(cj[b].0));
+            let sij = 1.0 + gi[0].0 + gi[1].0;
+            let sji = 1.0 + gj[0].0 + gj[1].0;
+            let (pij, pji) = (sij.sqrt().recip(), sji.sqrt().recip());
+            // Dihedrals: A_a = r_ji x r_ik, B_b = r_ij x r_jl.
+            let aa: [Vec3; 2] = std::array::from_fn(|a| (-rij).cross(&rik[a]));
+            let bb: [Vec3; 2] = std::array::from_fn(|b| rij.cross(&rjl[m][b]));
+            let mut dih = 0.0;
+            let mut cw = [[(0.0, Vec3::zeros(), Vec3::zeros()); 2]; 2];
+            for a in 0..2 {
+                for b in 0..2 {
+                    cw[a][b] = cosine(&aa[a], &bb[b]);
+                    dih += 1.0 - cw[a][b].0 * cw[a][b].0;
+                }
+            }
+            let bij = 0.5 * (pij + pji) + pi_rc + t * dih;
+            energy += 0.5 * (vr.re - bij * va.re);
+            // Adjoints (dE/d.), with the factor 1/2 of the site energy.
+            let e_bar = 0.5;
+            let r_bar = e_bar * (vr.eps - bij * va.eps);
+            let b_bar = -e_bar * va.re;
+            let sij_bar = 0.5 * b_bar * (-0.5) * pij / sij;
+            let sji_bar = 0.5 * b_bar * (-0.5) * pji / sji;
+            let mut g_rij = rij * (r_bar / r[m]);
+            for a in 0..2 {
+                let c_bar = sij_bar * gi[a].1;
+                g_rij += ci[a].1 * c_bar;
+                gn[ks[a]] += ci[a].2 * c_bar;
+            }
+            let mut g_rjl = [Vec3::zeros(); 2];
+            for b in 0..2 {
+                let c_bar = sji_bar * gj[b].1;
+                g_rij -= cj[b].1 * c_bar;
+                g_rjl[b] += cj[b].2 * c_bar;
+            }
+            let d_bar = b_bar * t;
+            for a in 0..2 {
+                for b in 0..2 {
+                    let w_bar = d_bar * (-2.0 * cw[a][b].0);
+                    let a_bar = cw[a][b].1 * w_bar;
+                    let bb_bar = cw[a][b].2 * w_bar;
+                    // A = -(r_ij x r_ik); B = r_ij x r_jl.
+                    g_rij += a_bar.cross(&rik[a]);
+                    gn[ks[a]] += rij.cross(&a_bar);
+                    g_rij += rjl[m][b].cross(&bb_bar);
+                    g_rjl[b] += bb_bar.cross(&rij);
+                }
+            }
+            for b in 0..2 {
+                gs[m][b] += g_rjl[b];
+                g_rij -= g_rjl[b];
+            }
+            gn[m] += g_rij;
+        }
+        Ok(Some(SiteGradient {
+            energy,
+            first: gn,
+            second: gs,
+        }))
+    }
+}
