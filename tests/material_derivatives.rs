@@ -82,16 +82,7 @@ fn check_first_derivatives(ed: &EnergyDensity, kind: Kind, seed: u64) {
                 .unwrap()
         };
         // The AD gradient in variable order, reconstructed from S, M, dW/deta.
-        let ad = [
-            0.5 * e.s.xx,
-            0.5 * e.s.yy,
-            e.s.xy,
-            e.m.xx,
-            e.m.yy,
-            2.0 * e.m.xy,
-            e.w_eta.x,
-            e.w_eta.y,
-        ];
+        let ad = e.gradient();
         let scale = ad.iter().fold(0.0f64, |a, b| a.max(b.abs())) * 1e-3;
         for i in 0..8 {
             let num = fd(
@@ -292,16 +283,7 @@ fn reverse_mode_site_gradient_matches_forward_mode_ad() {
                 &x,
             )
             .unwrap();
-            let fast_g = [
-                0.5 * fast.s.xx,
-                0.5 * fast.s.yy,
-                fast.s.xy,
-                fast.m.xx,
-                fast.m.yy,
-                2.0 * fast.m.xy,
-                fast.w_eta.x,
-                fast.w_eta.y,
-            ];
+            let fast_g = fast.gradient();
             assert!((fast.w - w).abs() < 1e-13 * w.abs(), "{kind:?}");
             let scale = g.amax();
             for i in 0..8 {

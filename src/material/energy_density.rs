@@ -55,6 +55,23 @@ pub struct Evaluation {
     pub newton_steps: usize,
 }
 
+impl Evaluation {
+    /// dW with respect to the eight variables (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1,
+    /// eta_2), each off-diagonal component a single variable standing for both entries.
+    pub fn gradient(&self) -> [f64; 8] {
+        [
+            0.5 * self.s.xx,
+            0.5 * self.s.yy,
+            self.s.xy,
+            self.m.xx,
+            self.m.yy,
+            2.0 * self.m.xy,
+            self.w_eta.x,
+            self.w_eta.y,
+        ]
+    }
+}
+
 /// The material tangent with the inner shift relaxed: d^2 W / d(C, K)^2 as a 6x6 matrix over
 /// (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy), derivatives with respect to these components
 /// (the off-diagonal component counted once).
