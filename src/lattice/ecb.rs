@@ -106,22 +106,27 @@ impl<S: DualNum<f64> + Copy> LocalFrame<S> {
     }
 }
 
-/// (sin(k s)/k, (1 - cos(k s))/k), smooth and exact as k -> 0.
+/// (sin(k s)/k, (1 - cos(k s))/k), smooth and exact as k -> 0: s sinc(x) and
+/// k s^2 (1 - cos x)/x^2 with x = k s; one sin_cos for |x| >= 0.1, Taylor series below
+/// (truncation below 1e-16 relative there).
 fn arc<S: DualNum<f64> + Copy>(k: S, s: S) -> (S, S) {
     let x = k * s;
-    // sin(x)/x and (1 - cos x)/x^2 = sinc(x/2)^2 / 2.
-    let half = sinc(x * 0.5);
-    (s * sinc(x), k * s * s * half * half * 0.5)
-}
-
-fn sinc<S: DualNum<f64> + Copy>(x: S) -> S {
-    if x.re().abs() > 1e-3 {
-        x.sin() / x
+    let (sinc, vers) = if x.re().abs() >= 0.1 {
+        let (sin, cos) = x.sin_cos();
+        let inv = x.recip();
+        (sin * inv, (-cos + 1.0) * inv * inv)
     } else {
         let x2 = x * x;
-        // 1 - x^2/6 + x^4/120 - x^6/5040; the next term is below 1e-22 here.
-        ((x2 * (-1.0 / 5040.0) + 1.0 / 120.0) * x2 - 1.0 / 6.0) * x2 + 1.0
-    }
+        (
+            // 1 - x^2/3! + x^4/5! - x^6/7! + x^8/9!
+            (((x2 * (1.0 / 362880.0) - 1.0 / 5040.0) * x2 + 1.0 / 120.0) * x2 - 1.0 / 6.0) * x2
+                + 1.0,
+            // 1/2 - x^2/4! + x^4/6! - x^6/8! + x^8/10!
+            (((x2 * (1.0 / 3628800.0) - 1.0 / 40320.0) * x2 + 1.0 / 720.0) * x2 - 1.0 / 24.0) * x2
+                + 0.5,
+        )
+    };
+    (s * sinc, k * s * s * vers)
 }
 
 #[cfg(test)]
@@ -172,6 +177,25 @@ mod tests {
         let across = -l.x * s + l.y * c;
         let exact = (r * r * (2.0 - 2.0 * (along / r).cos()) + across * across).sqrt();
         assert!((f.map(l, [0.0; 2]).re().norm() - exact).abs() < 1e-13);
+    }
+
+    #[test]
+    fn arc_is_continuous_across_the_series_threshold() {
+        for x in [0.0999999999, 0.1, 0.1000000001, 0.05, 0.3, -0.1, 1e-9] {
+            let (k, s) = (x / 1.3, 1.3);
+            let (t, n) = arc(k, s);
+            let exact_t = if x == 0.0 { s } else { (k * s).sin() / k };
+            let exact_n = if x.abs() < 1e-6 {
+                k * s * s / 2.0
+            } else {
+                (1.0 - (k * s).cos()) / k
+            };
+            assert!((t - exact_t).abs() < 1e-15, "{x}");
+            assert!(
+                (n - exact_n).abs() < 1e-15 * s.max(1e-30) + 1e-17,
+                "{x}: {n} vs {exact_n}"
+            );
+        }
     }
 
     #[test]
