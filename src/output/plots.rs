@@ -123,6 +123,29 @@ const GREEN: RGBColor = RGBColor(0, 140, 60);
 type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// The legend box, upper left, as every panel has it.
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FAMILY, 14))
+        .draw()?;
+    Ok(())
+}
+
+/// Grid and axis labels of a panel.
+fn draw_axes(chart: &mut Chart, x_desc: &str, y_desc: &str) -> DrawResult {
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style((FAMILY, 14))
+        .draw()?;
+    Ok(())
+}
+
 fn draw_points(chart: &mut Chart, g: &Groups) -> DrawResult {
     chart
         .draw_series(g.fitted.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))?
@@ -145,7 +168,7 @@ fn draw_points(chart: &mut Chart, g: &Groups) -> DrawResult {
                     .iter()
                     .map(|&p| Circle::new(p, 3, GREY.filled())),
             )?
-            .label("at/after the break (excluded)")
+            .label("at/after the end of the fit window (excluded)")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, GREY.filled()));
     }
     Ok(())
@@ -244,12 +267,7 @@ fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d(x.clone(), y.clone())?;
-    chart
-        .configure_mesh()
-        .x_desc("separation s (A)")
-        .y_desc("E(s) - E(0) (eV)")
-        .label_style((FAMILY, 14))
-        .draw()?;
+    draw_axes(&mut chart, "separation s (A)", "E(s) - E(0) (eV)")?;
     chart
         .draw_series(LineSeries::new(model, RED.stroke_width(2)))?
         .label("fit: k_r/2 [(d+s-r_0)^2 - (d-r_0)^2]")
@@ -263,13 +281,7 @@ fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREEN.stroke_width(2)));
     draw_points(&mut chart, &energy)?;
     mark_drops(&mut chart, fit, &y)?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FAMILY, 14))
-        .draw()?;
+    draw_legend(&mut chart)?;
 
     let yf = range(
         rec.increments
@@ -282,25 +294,14 @@ fn draw_pull(root: &Area, fit: &BridgeFit) -> DrawResult {
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d(x, yf.clone())?;
-    chart
-        .configure_mesh()
-        .x_desc("separation s (A)")
-        .y_desc("force (eV/A)")
-        .label_style((FAMILY, 14))
-        .draw()?;
+    draw_axes(&mut chart, "separation s (A)", "force (eV/A)")?;
     chart
         .draw_series(LineSeries::new(model_force, RED.stroke_width(2)))?
         .label("fit: k_r (d+s-r_0)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
     draw_points(&mut chart, &force)?;
     mark_drops(&mut chart, fit, &yf)?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FAMILY, 14))
-        .draw()?;
+    draw_legend(&mut chart)?;
     Ok(())
 }
 
@@ -338,12 +339,7 @@ fn draw_shear(root: &Area, fit: &BridgeFit) -> DrawResult {
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d(x, y.clone())?;
-    chart
-        .configure_mesh()
-        .x_desc("shear displacement u (A)")
-        .y_desc("E(u) - E(0) (eV)")
-        .label_style((FAMILY, 14))
-        .draw()?;
+    draw_axes(&mut chart, "shear displacement u (A)", "E(u) - E(0) (eV)")?;
     chart
         .draw_series(LineSeries::new(model, RED.stroke_width(2)))?
         .label("fit: V_r(r) - V_r(d) + k_theta/2 theta^2, r = sqrt(d^2+u^2), theta = atan(u/d)")
@@ -360,15 +356,12 @@ fn draw_shear(root: &Area, fit: &BridgeFit) -> DrawResult {
             u,
             &y,
             BLACK,
-            Some(format!("break (increment {e}, u = {u:.3} A)")),
+            Some(format!(
+                "end of the fit window: {:?} (increment {e}, u = {u:.3} A)",
+                fit.shear_selection.end_reason
+            )),
         )?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FAMILY, 14))
-        .draw()?;
+    draw_legend(&mut chart)?;
     Ok(())
 }
