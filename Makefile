@@ -83,4 +83,4 @@ lint:
 	cargo clippy --release --locked --all-targets -- -D warnings
 
 clean:
-	rm -rf calibration/runs calibration/plots
+	rm -rf calibration/runs
