@@ -3,14 +3,17 @@
 //! the axis), its energy the integral of W(C, K) from [`crate::material`].
 //!
 //! Data flow: [`bspline`] (bases) and [`quadrature`] (rules) -> [`wall`] (per-point data,
-//! kinematics, energy and gradient kernels) -> [`relax`] (L-BFGS).
+//! kinematics, energy and gradient kernels) -> [`relax`] (L-BFGS); [`vdw`] couples two walls
+//! by the homogenised Lennard-Jones energy.
 
 pub mod bspline;
 pub mod quadrature;
 pub mod relax;
+pub mod vdw;
 pub mod wall;
 
 pub use relax::{relax_wall, RelaxOptions, RelaxReport, Termination};
+pub use vdw::{LennardJones, VdwError, VdwPair};
 pub use wall::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
     compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall, WallMesh,

@@ -1,0 +1,432 @@
+//! Homogenised inter-wall van der Waals energy (PHYSICS.md sections 2 and 4).
+//!
+//! Law: Lennard-Jones V(r) = C12 / r^12 - C6 / r^6 (Girifalco et al. 2000: C6 = 15.2 eV A^6,
+//! C12 = 24.1e3 eV A^12), smoothly switched off by the quintic S(t) = 1 - 10 t^3 + 15 t^4 -
+//! 6 t^5, t = (r - r_on) / (r_cut - r_on): V_s = S V on [r_on, r_cut], V below r_on, 0 above
+//! r_cut. S has zero first and second derivatives at both ends, so V_s is C2 everywhere.
+//! Defaults r_on = 8 A, r_cut = 10 A: at 8 A the bare law is -5.8e-5 eV, 2.4 % of the well
+//! depth; the flat-sheet binding at 3.4148 A is -0.014816 eV/A^2 against -0.015356 untapered
+//! (96.5 %): the cutoff is a speed/accuracy choice, configurable, to be fixed by a study.
+//!
+//! Energy between walls A and B, each point carrying rho w_p atoms (w_p the reference-area
+//! quadrature weight, rho = 1 / area per atom of that wall's lattice):
+//!   E = sum_{p in A} sum_{q in B} (rho_A w_p) (rho_B w_q) V_s(|x_p - x_q|),
+//! x_p = sum_I N_I(p) X_I. The gradient is chained to the control points through the
+//! stored basis values (and to the period vector T of periodic walls by [`Wall::scatter_add`]).
+//! No periodic images are searched: a periodic wall interacts as its one reference period.
+//!
+//! Neighbour search: a uniform grid (cell size r_cut + skin) over the points of B; the pair
+//! list (CSR, for each point of A the points of B closer than r_cut + skin) is kept in a
+//! [`VdwPair`] and rebuilt only when some quadrature point has moved more than skin / 2 since
+//! the last build: then no pair can have crossed into r_cut unseen.
+
+use rayon::prelude::*;
+
+use super::wall::{ShellError, Wall, NODES};
+use crate::math::Vec3;
+
+/// Girifalco et al. (2000) C6 (eV A^6).
+pub const GIRIFALCO_C6: f64 = 15.2;
+/// Girifalco et al. (2000) C12 (eV A^12).
+pub const GIRIFALCO_C12: f64 = 24.1e3;
+/// Default start of the taper (A).
+pub const DEFAULT_R_ON: f64 = 8.0;
+/// Default cutoff (A).
+pub const DEFAULT_R_CUT: f64 = 10.0;
+/// Default pair-list skin (A).
+pub const DEFAULT_SKIN: f64 = 1.0;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VdwError {
+    #[error("{name} = {value} must be positive and finite")]
+    NonPositive { name: &'static str, value: f64 },
+    #[error("taper start r_on = {r_on} A must lie below the cutoff r_cut = {r_cut} A")]
+    TaperOrder { r_on: f64, r_cut: f64 },
+    #[error("{what} has {got} entries, the wall needs {expected}")]
+    Length {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error(transparent)]
+    Shell(#[from] ShellError),
+}
+
+/// Lennard-Jones law with a C2 quintic taper between `r_on` and `r_cut`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LennardJones {
+    /// eV A^6.
+    pub c6: f64,
+    /// eV A^12.
+    pub c12: f64,
+    /// A.
+    pub r_on: f64,
+    /// A.
+    pub r_cut: f64,
+}
+
+impl Default for LennardJones {
+    fn default() -> Self {
+        Self {
+            c6: GIRIFALCO_C6,
+            c12: GIRIFALCO_C12,
+            r_on: DEFAULT_R_ON,
+            r_cut: DEFAULT_R_CUT,
+        }
+    }
+}
+
+fn positive(name: &'static str, value: f64) -> Result<(), VdwError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(VdwError::NonPositive { name, value })
+    }
+}
+
+impl LennardJones {
+    pub fn new(c6: f64, c12: f64, r_on: f64, r_cut: f64) -> Result<Self, VdwError> {
+        let lj = Self {
+            c6,
+            c12,
+            r_on,
+            r_cut,
+        };
+        lj.validate()?;
+        Ok(lj)
+    }
+
+    /// The PHYSICS.md form V = (eta / r0^6) [lambda^6 (r0/r)^12 / 2 - (r0/r)^6], lambda = 2.7,
+    /// r0 = 1.42 A: C6 = eta, C12 = eta (lambda r0)^6 / 2 (eta = 15.2 gives C12 = 24.1e3).
+    pub fn from_eta(eta: f64, r_on: f64, r_cut: f64) -> Result<Self, VdwError> {
+        let lr0: f64 = 2.7 * 1.42;
+        Self::new(eta, 0.5 * eta * lr0.powi(6), r_on, r_cut)
+    }
+
+    pub fn validate(&self) -> Result<(), VdwError> {
+        positive("c6", self.c6)?;
+        positive("c12", self.c12)?;
+        positive("r_on", self.r_on)?;
+        positive("r_cut", self.r_cut)?;
+        if self.r_on >= self.r_cut {
+            return Err(VdwError::TaperOrder {
+                r_on: self.r_on,
+                r_cut: self.r_cut,
+            });
+        }
+        Ok(())
+    }
+
+    /// Minimum of the untapered law, (2 C12 / C6)^(1/6).
+    pub fn r_min(&self) -> f64 {
+        (2.0 * self.c12 / self.c6).powf(1.0 / 6.0)
+    }
+
+    /// Untapered (V, dV/dr).
+    #[inline]
+    pub fn bare(&self, r: f64) -> (f64, f64) {
+        let i2 = 1.0 / (r * r);
+        let i6 = i2 * i2 * i2;
+        let a = self.c12 * i6 * i6;
+        let b = self.c6 * i6;
+        (a - b, (6.0 * b - 12.0 * a) / r)
+    }
+
+    /// The switch S(r) and dS/dr.
+    #[inline]
+    pub fn switch(&self, r: f64) -> (f64, f64) {
+        if r <= self.r_on {
+            (1.0, 0.0)
+        } else if r >= self.r_cut {
+            (0.0, 0.0)
+        } else {
+            let w = self.r_cut - self.r_on;
+            let t = (r - self.r_on) / w;
+            let t2 = t * t;
+            let s = 1.0 - t2 * t * (10.0 - 15.0 * t + 6.0 * t2);
+            let ds = -30.0 * t2 * (1.0 - t) * (1.0 - t) / w;
+            (s, ds)
+        }
+    }
+
+    /// Tapered (V_s, dV_s/dr); zero at and beyond r_cut.
+    #[inline]
+    pub fn eval(&self, r: f64) -> (f64, f64) {
+        if r >= self.r_cut {
+            return (0.0, 0.0);
+        }
+        let (v, dv) = self.bare(r);
+        if r <= self.r_on {
+            return (v, dv);
+        }
+        let (s, ds) = self.switch(r);
+        (s * v, s * dv + ds * v)
+    }
+}
+
+/// A pair list built at some positions.
+#[derive(Debug, Clone)]
+struct PairList {
+    /// CSR over the points of A: neighbours of p are `nbr[start[p]..start[p + 1]]`.
+    start: Vec<usize>,
+    nbr: Vec<u32>,
+    ref_a: Vec<Vec3>,
+    ref_b: Vec<Vec3>,
+}
+
+/// The vdW interaction of one ordered pair of walls (A, B), with its cached pair list.
+/// Use one `VdwPair` per wall pair; a change in the number of points forces a rebuild.
+#[derive(Debug, Clone)]
+pub struct VdwPair {
+    lj: LennardJones,
+    skin: f64,
+    list: Option<PairList>,
+    builds: usize,
+}
+
+impl VdwPair {
+    pub fn new(lj: LennardJones, skin: f64) -> Result<Self, VdwError> {
+        lj.validate()?;
+        positive("skin", skin)?;
+        Ok(Self {
+            lj,
+            skin,
+            list: None,
+            builds: 0,
+        })
+    }
+
+    pub fn law(&self) -> &LennardJones {
+        &self.lj
+    }
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+    /// How many times the pair list has been built.
+    pub fn builds(&self) -> usize {
+        self.builds
+    }
+    /// Pairs in the current list (0 before the first evaluation).
+    pub fn pairs(&self) -> usize {
+        self.list.as_ref().map_or(0, |l| l.nbr.len())
+    }
+    /// Drop the pair list (the next evaluation rebuilds it).
+    pub fn invalidate(&mut self) {
+        self.list = None;
+    }
+
+    fn needs_rebuild(&self, xa: &[Vec3], xb: &[Vec3]) -> bool {
+        let Some(l) = &self.list else { return true };
+        if l.ref_a.len() != xa.len() || l.ref_b.len() != xb.len() {
+            return true;
+        }
+        let lim = 0.25 * self.skin * self.skin;
+        let moved = |now: &[Vec3], then: &[Vec3]| {
+            now.par_iter()
+                .zip(then)
+                .any(|(x, y)| (x - y).norm_squared() > lim)
+        };
+        moved(xa, &l.ref_a) || moved(xb, &l.ref_b)
+    }
+
+    fn update(&mut self, xa: &[Vec3], xb: &[Vec3]) {
+        if self.needs_rebuild(xa, xb) {
+            self.list = Some(build_pairs(xa, xb, self.lj.r_cut + self.skin));
+            self.builds += 1;
+        }
+    }
+
+    /// E between the walls at DOFs `da` (wall `a`) and `db` (wall `b`).
+    pub fn energy(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<f64, VdwError> {
+        let xa = a.positions(da)?;
+        let xb = b.positions(db)?;
+        self.update(&xa, &xb);
+        let (wa, wb) = (atom_weights(a), atom_weights(b));
+        let l = self.list.as_ref().expect("pair list built");
+        let lj = self.lj;
+        let e = (0..xa.len())
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|p| {
+                let mut e = 0.0;
+                for &q in &l.nbr[l.start[p]..l.start[p + 1]] {
+                    let q = q as usize;
+                    let r = (xa[p] - xb[q]).norm();
+                    e += wb[q] * lj.eval(r).0;
+                }
+                wa[p] * e
+            })
+            .sum();
+        Ok(e)
+    }
+
+    /// E, with dE/d(DOFs of a) added into `ga` and dE/d(DOFs of b) into `gb`.
+    pub fn energy_gradient_into(
+        &mut self,
+        a: &Wall,
+        da: &[f64],
+        b: &Wall,
+        db: &[f64],
+        ga: &mut [f64],
+        gb: &mut [f64],
+    ) -> Result<f64, VdwError> {
+        for (w, g, what) in [
+            (a, &*ga, "gradient of wall A"),
+            (b, &*gb, "gradient of wall B"),
+        ] {
+            if g.len() != w.dof_count() {
+                return Err(VdwError::Length {
+                    what,
+                    expected: w.dof_count(),
+                    got: g.len(),
+                });
+            }
+        }
+        let xa = a.positions(da)?;
+        let xb = b.positions(db)?;
+        self.update(&xa, &xb);
+        let (wa, wb) = (atom_weights(a), atom_weights(b));
+        let l = self.list.as_ref().expect("pair list built");
+        let lj = self.lj;
+        let nb = xb.len();
+        let mut fa = vec![Vec3::zeros(); xa.len()];
+        let (e, fb) = fa
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .fold(
+                || (0.0, vec![Vec3::zeros(); nb]),
+                |(mut e, mut fb), (p, fp)| {
+                    let mut ep = 0.0;
+                    let mut gp = Vec3::zeros();
+                    for &q in &l.nbr[l.start[p]..l.start[p + 1]] {
+                        let q = q as usize;
+                        let d = xa[p] - xb[q];
+                        let r = d.norm();
+                        if r >= lj.r_cut {
+                            continue;
+                        }
+                        let (v, dv) = lj.eval(r);
+                        ep += wb[q] * v;
+                        let f = d * (wa[p] * wb[q] * dv / r);
+                        gp += f;
+                        fb[q] -= f;
+                    }
+                    *fp = gp;
+                    e += wa[p] * ep;
+                    (e, fb)
+                },
+            )
+            .reduce(
+                || (0.0, vec![Vec3::zeros(); nb]),
+                |(e1, mut f1), (e2, f2)| {
+                    for (x, y) in f1.iter_mut().zip(&f2) {
+                        *x += y;
+                    }
+                    (e1 + e2, f1)
+                },
+            );
+        chain_to_dofs(a, &fa, ga);
+        chain_to_dofs(b, &fb, gb);
+        Ok(e)
+    }
+}
+
+/// rho w_p: atoms carried by each quadrature point.
+fn atom_weights(w: &Wall) -> Vec<f64> {
+    let rho = 1.0 / w.density().lattice.area_per_atom();
+    w.points().iter().map(|q| rho * q.weight).collect()
+}
+
+/// Add sum_p N_I(p) f_p into the DOF gradient (x_p = sum_I N_I(p) X_I).
+fn chain_to_dofs(w: &Wall, f: &[Vec3], grad: &mut [f64]) {
+    let q = w.points_per_element();
+    for e in 0..w.elements().len() {
+        let mut local = [Vec3::zeros(); NODES];
+        for (qp, fp) in w.element_points(e).iter().zip(&f[e * q..(e + 1) * q]) {
+            for (l, &n) in local.iter_mut().zip(&qp.value) {
+                *l += fp * n;
+            }
+        }
+        w.scatter_add(e, &local, grad);
+    }
+}
+
+/// Pairs (p in A, q in B) with |x_p - x_q| < cut, by a uniform grid of cell size `cut` over B.
+fn build_pairs(xa: &[Vec3], xb: &[Vec3], cut: f64) -> PairList {
+    let mut lo = Vec3::repeat(f64::INFINITY);
+    let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+    for x in xb {
+        lo = lo.inf(x);
+        hi = hi.sup(x);
+    }
+    let dims: [usize; 3] = if xb.is_empty() {
+        [1; 3]
+    } else {
+        std::array::from_fn(|d| ((hi[d] - lo[d]) / cut).floor() as usize + 1)
+    };
+    let cell_of =
+        |x: &Vec3| -> [i64; 3] { std::array::from_fn(|d| ((x[d] - lo[d]) / cut).floor() as i64) };
+    let flat = |c: [usize; 3]| (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+    let ncell = dims[0] * dims[1] * dims[2];
+    // Counting sort of B into cells.
+    let mut count = vec![0usize; ncell + 1];
+    let cells_b: Vec<usize> = xb
+        .iter()
+        .map(|x| {
+            let c = cell_of(x);
+            flat(std::array::from_fn(|d| {
+                (c[d].max(0) as usize).min(dims[d] - 1)
+            }))
+        })
+        .collect();
+    for &c in &cells_b {
+        count[c + 1] += 1;
+    }
+    for i in 0..ncell {
+        count[i + 1] += count[i];
+    }
+    let mut fill = count.clone();
+    let mut sorted = vec![0u32; xb.len()];
+    for (q, &c) in cells_b.iter().enumerate() {
+        sorted[fill[c]] = q as u32;
+        fill[c] += 1;
+    }
+    let cut2 = cut * cut;
+    let lists: Vec<Vec<u32>> = xa
+        .par_iter()
+        .map(|x| {
+            let c = cell_of(x);
+            let mut out = Vec::new();
+            for dz in -1..=1i64 {
+                for dy in -1..=1i64 {
+                    for dx in -1..=1i64 {
+                        let n = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        if (0..3).any(|d| n[d] < 0 || n[d] >= dims[d] as i64) {
+                            continue;
+                        }
+                        let k = flat(std::array::from_fn(|d| n[d] as usize));
+                        for &q in &sorted[count[k]..count[k + 1]] {
+                            if (x - xb[q as usize]).norm_squared() < cut2 {
+                                out.push(q);
+                            }
+                        }
+                    }
+                }
+            }
+            out.sort_unstable();
+            out
+        })
+        .collect();
+    let mut start = Vec::with_capacity(xa.len() + 1);
+    start.push(0);
+    for l in &lists {
+        start.push(start.last().unwrap() + l.len());
+    }
+    PairList {
+        start,
+        nbr: lists.concat(),
+        ref_a: xa.to_vec(),
+        ref_b: xb.to_vec(),
+    }
+}
