@@ -63,6 +63,9 @@ fn lennard_jones_taper_value_derivative_and_continuity() {
             (dv - fd).abs() < 1e-7 * (1.0 + dv.abs()),
             "r {r}: {dv} vs {fd}"
         );
+        // The squared-distance form used in the pair loops.
+        let (v2, dvr) = lj.eval_sq(r * r);
+        assert!((v2 - lj.eval(r).0).abs() < 1e-15 && (dvr * r - dv).abs() < 1e-13);
         // And the switch's own derivative.
         let (_, ds) = lj.switch(r);
         let fds = (lj.switch(r + h).0 - lj.switch(r - h).0) / (2.0 * h);

@@ -149,6 +149,25 @@ impl LennardJones {
         }
     }
 
+    /// Tapered (V_s, (dV_s/dr) / r) from r^2: the pair-loop form (no square root below r_on).
+    #[inline]
+    pub fn eval_sq(&self, r2: f64) -> (f64, f64) {
+        if r2 >= self.r_cut * self.r_cut {
+            return (0.0, 0.0);
+        }
+        let i2 = 1.0 / r2;
+        let i6 = i2 * i2 * i2;
+        let a = self.c12 * i6 * i6;
+        let b = self.c6 * i6;
+        let (v, dv_r) = (a - b, (6.0 * b - 12.0 * a) * i2);
+        if r2 <= self.r_on * self.r_on {
+            return (v, dv_r);
+        }
+        let r = r2.sqrt();
+        let (s, ds) = self.switch(r);
+        (s * v, s * dv_r + ds * v / r)
+    }
+
     /// Tapered (V_s, dV_s/dr); zero at and beyond r_cut.
     #[inline]
     pub fn eval(&self, r: f64) -> (f64, f64) {
@@ -244,15 +263,17 @@ impl VdwPair {
         let (wa, wb) = (atom_weights(a), atom_weights(b));
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
+        let pb = packed(&xb, &wb);
         let e = (0..xa.len())
             .into_par_iter()
             .with_min_len(64)
             .map(|p| {
+                let x = xa[p];
                 let mut e = 0.0;
                 for &q in &l.nbr[l.start[p]..l.start[p + 1]] {
-                    let q = q as usize;
-                    let r = (xa[p] - xb[q]).norm();
-                    e += wb[q] * lj.eval(r).0;
+                    let b = &pb[q as usize];
+                    let (dx, dy, dz) = (x.x - b[0], x.y - b[1], x.z - b[2]);
+                    e += b[3] * lj.eval_sq(dx * dx + dy * dy + dz * dz).0;
                 }
                 wa[p] * e
             })
@@ -289,6 +310,8 @@ impl VdwPair {
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
         let nb = xb.len();
+        let pb = packed(&xb, &wb);
+        let rc2 = lj.r_cut * lj.r_cut;
         let mut fa = vec![Vec3::zeros(); xa.len()];
         let (e, fb) = fa
             .par_iter_mut()
@@ -297,22 +320,30 @@ impl VdwPair {
             .fold(
                 || (0.0, vec![Vec3::zeros(); nb]),
                 |(mut e, mut fb), (p, fp)| {
+                    let x = xa[p];
                     let mut ep = 0.0;
-                    let mut gp = Vec3::zeros();
+                    let mut gp = [0.0; 3];
                     for &q in &l.nbr[l.start[p]..l.start[p + 1]] {
                         let q = q as usize;
-                        let d = xa[p] - xb[q];
-                        let r = d.norm();
-                        if r >= lj.r_cut {
+                        let b = &pb[q];
+                        let d = [x.x - b[0], x.y - b[1], x.z - b[2]];
+                        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                        if r2 >= rc2 {
                             continue;
                         }
-                        let (v, dv) = lj.eval(r);
-                        ep += wb[q] * v;
-                        let f = d * (wa[p] * wb[q] * dv / r);
-                        gp += f;
-                        fb[q] -= f;
+                        let (v, dv_r) = lj.eval_sq(r2);
+                        ep += b[3] * v;
+                        let c = b[3] * dv_r;
+                        let f = [c * d[0], c * d[1], c * d[2]];
+                        gp[0] += f[0];
+                        gp[1] += f[1];
+                        gp[2] += f[2];
+                        let g = &mut fb[q];
+                        g.x -= wa[p] * f[0];
+                        g.y -= wa[p] * f[1];
+                        g.z -= wa[p] * f[2];
                     }
-                    *fp = gp;
+                    *fp = Vec3::new(gp[0], gp[1], gp[2]) * wa[p];
                     e += wa[p] * ep;
                     (e, fb)
                 },
@@ -330,6 +361,11 @@ impl VdwPair {
         chain_to_dofs(b, &fb, gb);
         Ok(e)
     }
+}
+
+/// Positions and atom weights of B side by side, [x, y, z, rho w].
+fn packed(x: &[Vec3], w: &[f64]) -> Vec<[f64; 4]> {
+    x.iter().zip(w).map(|(x, &w)| [x.x, x.y, x.z, w]).collect()
 }
 
 /// rho w_p: atoms carried by each quadrature point.
