@@ -22,11 +22,22 @@ fn material() -> &'static Rebo {
 }
 
 fn wall(chirality: (u32, u32), columns: usize, spans: usize, length: f64, q: usize) -> Wall {
+    wall_ends(chirality, columns, spans, length, q, AxialEnds::Open)
+}
+
+fn wall_ends(
+    chirality: (u32, u32),
+    columns: usize,
+    spans: usize,
+    length: f64,
+    q: usize,
+    ends: AxialEnds,
+) -> Wall {
     let lattice = ReferenceLattice::new(A0, Chirality::new(chirality.0, chirality.1));
     let mesh = WallMesh {
         columns,
         axial_spans: spans,
-        ends: AxialEnds::Open,
+        ends,
         length_a: length,
         quadrature: [q, q],
     };
@@ -37,10 +48,10 @@ fn radius(w: &Wall) -> f64 {
     w.density().lattice.circumference() / (2.0 * PI)
 }
 
-/// Cylinder DOFs of radius r, shifted by dz along the axis.
+/// Cylinder DOFs of radius r, control points shifted by dz along the axis.
 fn cylinder(w: &Wall, r: f64, dz: f64) -> Vec<f64> {
     let mut x = w.cylinder(r, 1.0);
-    for c in x.chunks_mut(3) {
+    for c in x[..3 * w.control_points()].chunks_mut(3) {
         c[2] += dz;
     }
     x
@@ -131,9 +142,16 @@ fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
 
 #[test]
 fn two_wall_gradient_matches_central_differences() {
-    // Open (5,5) in (10,10), 12 A long, the outer one shifted axially, both perturbed.
-    let a = wall((5, 5), 8, 4, 12.0, 2);
-    let b = wall((10, 10), 12, 4, 12.0, 2);
+    // (5,5) in (10,10), 12 A long, the outer one shifted axially, both perturbed; open walls,
+    // and periodic ones (the period vector T is a DOF; no images are searched).
+    for ends in [AxialEnds::Open, AxialEnds::Periodic] {
+        gradient_check(ends);
+    }
+}
+
+fn gradient_check(ends: AxialEnds) {
+    let a = wall_ends((5, 5), 8, 4, 12.0, 2, ends);
+    let b = wall_ends((10, 10), 12, 4, 12.0, 2, ends);
     let mut rng = Rng::new(7);
     let mut xa = cylinder(&a, radius(&a), 0.0);
     let mut xb = cylinder(&b, radius(&b), 1.3);
@@ -169,13 +187,18 @@ fn two_wall_gradient_matches_central_differences() {
     let fb: Vec<f64> = (0..xb.len()).map(|i| fd(1, i, &mut vdw)).collect();
     let (da, db) = (relative_deviation(&fa, &ga), relative_deviation(&fb, &gb));
     println!(
-        "vdW gradient vs FD: E = {e:.6e} eV, {} pairs, rel dev A {da:.2e}, B {db:.2e}",
+        "{ends:?} walls, vdW gradient vs FD: E = {e:.6e} eV, {} pairs, rel dev A {da:.2e}, B {db:.2e}",
         vdw.pairs()
     );
     assert!(da < 1e-6 && db < 1e-6, "{da:e} {db:e}");
     // Newton's third law: the total force vanishes (translation invariance).
     for d in 0..3 {
-        let s: f64 = ga.iter().chain(&gb).skip(d).step_by(3).sum();
+        let s: f64 = ga[..3 * a.control_points()]
+            .iter()
+            .chain(&gb[..3 * b.control_points()])
+            .skip(d)
+            .step_by(3)
+            .sum();
         assert!(s.abs() < 1e-10, "net force {d}: {s}");
     }
 }
