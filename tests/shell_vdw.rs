@@ -348,32 +348,60 @@ fn pair_list_is_reused_within_half_the_skin() {
 #[test]
 #[ignore = "timing; run with --ignored --nocapture"]
 fn timing_dwcnt_6nm() {
-    // (5,5)/(10,10), 60 A, 768 elements on the inner wall (16 x 48), 3 x 3 points.
-    let a = wall((5, 5), 16, 48, 60.0, 3);
-    let b = wall((10, 10), 32, 48, 60.0, 3);
-    let xa = cylinder(&a, radius(&a), 0.0);
-    let xb = cylinder(&b, radius(&b), 0.0);
-    let mut vdw = VdwPair::new(LennardJones::default(), 1.0).unwrap();
-    let mut ga = vec![0.0; a.dof_count()];
-    let mut gb = vec![0.0; b.dof_count()];
-    let t = std::time::Instant::now();
-    vdw.energy_gradient_into(&a, &xa, &b, &xb, &mut ga, &mut gb)
-        .unwrap();
-    let build = t.elapsed();
-    let n = 20;
-    let t = std::time::Instant::now();
-    let mut e = 0.0;
-    for _ in 0..n {
-        e = vdw
-            .energy_gradient_into(&a, &xa, &b, &xb, &mut ga, &mut gb)
+    // (5,5)/(10,10), 60 A, 768 elements on the inner wall (16 x 48), q x q points.
+    for q in [2, 3] {
+        let a = wall((5, 5), 16, 48, 60.0, q);
+        let b = wall((10, 10), 32, 48, 60.0, q);
+        let xa = cylinder(&a, radius(&a), 0.0);
+        let xb = cylinder(&b, radius(&b), 0.0);
+        let mut vdw = VdwPair::new(LennardJones::default(), 1.0).unwrap();
+        let mut ga = vec![0.0; a.dof_count()];
+        let mut gb = vec![0.0; b.dof_count()];
+        let t = std::time::Instant::now();
+        vdw.energy_gradient_into(&a, &xa, &b, &xb, &mut ga, &mut gb)
             .unwrap();
+        let build = t.elapsed();
+        let n = 20;
+        let t = std::time::Instant::now();
+        let mut e = 0.0;
+        for _ in 0..n {
+            e = vdw
+                .energy_gradient_into(&a, &xa, &b, &xb, &mut ga, &mut gb)
+                .unwrap();
+        }
+        println!(
+            "q {q}: {} + {} points, {} pairs, E = {e:.4} eV: first call (with build) {build:?}, \
+             then {:?} per energy+gradient ({} threads)",
+            a.points().len(),
+            b.points().len(),
+            vdw.pairs(),
+            t.elapsed() / n,
+            rayon::current_num_threads()
+        );
     }
-    println!(
-        "{} + {} points, {} pairs, E = {e:.4} eV: first call (with build) {build:?}, then {:?} per energy+gradient ({} threads)",
-        a.points().len(),
-        b.points().len(),
-        vdw.pairs(),
-        t.elapsed() / n,
-        rayon::current_num_threads()
-    );
+}
+
+#[test]
+#[ignore = "study; run with --ignored --nocapture"]
+fn quadrature_study_dwcnt_6nm() {
+    // (5,5)/(10,10), 60 A, open, ideal radii: E per inner reference area against the number
+    // of Gauss points per span direction, and against the coaxial integral times the inner
+    // area (open ends lose part of it).
+    let lj = LennardJones::default();
+    for q in 1..=4 {
+        let a = wall((5, 5), 16, 48, 60.0, q);
+        let b = wall((10, 10), 32, 48, 60.0, q);
+        let (ra, rb) = (radius(&a), radius(&b));
+        let mut vdw = VdwPair::new(lj, 1.0).unwrap();
+        let e = vdw
+            .energy(&a, &cylinder(&a, ra, 0.0), &b, &cylinder(&b, rb, 0.0))
+            .unwrap();
+        let rho = 1.0 / a.density().lattice.area_per_atom();
+        println!(
+            "q {q}: E = {e:.6} eV, E / A_in = {:.6} eV/A^2 (infinite coaxial {:.6}), {} pairs",
+            e / a.reference_area(),
+            coaxial_exact(&lj, rho, ra, rb, rb),
+            vdw.pairs()
+        );
+    }
 }
