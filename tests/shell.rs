@@ -17,7 +17,7 @@ use cntqc::shell::{
     compute_wall_energy_gradient_into, relax_wall, AxialEnds, RelaxOptions, Termination, Wall,
     WallMesh,
 };
-use common::{rebo, Rng};
+use common::{rebo, relative_deviation, Rng};
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
@@ -104,16 +104,6 @@ fn the_initial_tube_is_close_to_the_cylinder() {
             assert!((knot.norm() / r - 1.0).abs() < 1e-14);
         }
     }
-}
-
-/// Largest |a - b| over the largest |a|.
-fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
-    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let dev = a
-        .iter()
-        .zip(b)
-        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-    dev / scale
 }
 
 #[test]

@@ -9,7 +9,7 @@ use cntqc::material::EnergyDensity;
 use cntqc::potential::{Cutoff, Rebo};
 use cntqc::shell::vdw::{GIRIFALCO_C12, GIRIFALCO_C6};
 use cntqc::shell::{AxialEnds, LennardJones, VdwError, VdwPair, Wall, WallMesh};
-use common::{rebo, Rng};
+use common::{rebo, relative_deviation, Rng};
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
@@ -129,15 +129,6 @@ fn lennard_jones_parameters_are_validated() {
         VdwPair::new(LennardJones::default(), 0.0),
         Err(VdwError::NonPositive { name: "skin", .. })
     ));
-}
-
-fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
-    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let dev = a
-        .iter()
-        .zip(b)
-        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-    dev / scale
 }
 
 #[test]

@@ -255,15 +255,24 @@ impl VdwPair {
         }
     }
 
-    /// E between the walls at DOFs `da` (wall `a`) and `db` (wall `b`).
-    pub fn energy(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<f64, VdwError> {
+    /// The quadrature points of both walls at their DOFs, with the pair list brought up to
+    /// date.
+    fn prepare(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<Points, VdwError> {
         let xa = a.positions(da)?;
         let xb = b.positions(db)?;
         self.update(&xa, &xb);
-        let (wa, wb) = (atom_weights(a), atom_weights(b));
+        Ok(Points {
+            wa: atom_weights(a),
+            pb: packed(&xb, &atom_weights(b)),
+            xa,
+        })
+    }
+
+    /// E between the walls at DOFs `da` (wall `a`) and `db` (wall `b`).
+    pub fn energy(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<f64, VdwError> {
+        let Points { xa, wa, pb } = self.prepare(a, da, b, db)?;
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
-        let pb = packed(&xb, &wb);
         let e = (0..xa.len())
             .into_par_iter()
             .with_min_len(64)
@@ -303,14 +312,10 @@ impl VdwPair {
                 });
             }
         }
-        let xa = a.positions(da)?;
-        let xb = b.positions(db)?;
-        self.update(&xa, &xb);
-        let (wa, wb) = (atom_weights(a), atom_weights(b));
+        let Points { xa, wa, pb } = self.prepare(a, da, b, db)?;
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
-        let nb = xb.len();
-        let pb = packed(&xb, &wb);
+        let nb = pb.len();
         let rc2 = lj.r_cut * lj.r_cut;
         let mut fa = vec![Vec3::zeros(); xa.len()];
         let (e, fb) = fa
@@ -364,6 +369,16 @@ impl VdwPair {
 }
 
 /// Positions and atom weights of B side by side, [x, y, z, rho w].
+/// What both kernels need of the two walls at given DOFs.
+struct Points {
+    /// Quadrature-point positions of wall A.
+    xa: Vec<Vec3>,
+    /// Atom weights rho w_p of wall A's points.
+    wa: Vec<f64>,
+    /// Wall B's points packed as (x, y, z, rho w_q).
+    pb: Vec<[f64; 4]>,
+}
+
 fn packed(x: &[Vec3], w: &[f64]) -> Vec<[f64; 4]> {
     x.iter().zip(w).map(|(x, &w)| [x.x, x.y, x.z, w]).collect()
 }

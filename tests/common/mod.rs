@@ -314,3 +314,13 @@ impl Rng {
 pub fn rel_close(a: f64, b: f64, rel: f64, scale: f64) -> bool {
     (a - b).abs() <= rel * a.abs().max(b.abs()).max(scale)
 }
+
+/// Largest |a - b| over the largest |a|.
+pub fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
+    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let dev = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    dev / scale
+}
