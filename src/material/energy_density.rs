@@ -166,10 +166,9 @@ impl EnergyDensity {
         let (w, g) = match self.gradient_fast(c, k, eta)? {
             Some(wg) => wg,
             None => {
-                let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
                 let (w, g) = gradient(
                     |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
-                    &x,
+                    &variables(c, k, eta),
                 )?;
                 (w, g.into())
             }
@@ -377,14 +376,24 @@ impl EnergyDensity {
         Ok(h.iter().all(|v| v.is_finite()).then_some(h))
     }
 
+    /// d^2 W over the eight variables of [`Evaluation::gradient`] at a fixed shift.
+    pub fn hessian_at_shift(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        eta: Vec2,
+    ) -> Result<SMatrix<f64, 8, 8>, MaterialError> {
+        let (_, _, h) = hessian(
+            |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
+            &variables(c, k, eta),
+        )?;
+        Ok(h)
+    }
+
     /// The material tangent with the shift relaxed at `eta` (which must be relaxed):
     /// H_xx - H_xe H_ee^-1 H_ex over x = (C, K), e = eta.
     pub fn tangent(&self, c: Sym2, k: Sym2, eta: Vec2) -> Result<Tangent, MaterialError> {
-        let x = SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y]);
-        let (_, _, h) = hessian(
-            |x| self.w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]]),
-            &x,
-        )?;
+        let h = self.hessian_at_shift(c, k, eta)?;
         let hxx: SMatrix<f64, 6, 6> = h.fixed_view::<6, 6>(0, 0).into_owned();
         let hxe: SMatrix<f64, 6, 2> = h.fixed_view::<6, 2>(0, 6).into_owned();
         let hee: SMatrix<f64, 2, 2> = h.fixed_view::<2, 2>(6, 6).into_owned();
@@ -396,4 +405,9 @@ impl EnergyDensity {
         })?;
         Ok(hxx - hxe * inv * hxe.transpose())
     }
+}
+
+/// The eight variables (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1, eta_2) as one vector.
+fn variables(c: Sym2, k: Sym2, eta: Vec2) -> SVector<f64, 8> {
+    SVector::<f64, 8>::from([c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y])
 }

@@ -137,15 +137,10 @@ impl Sheet {
         let h = if relax {
             self.ed.tangent(c, k, eta)?
         } else {
-            let x = nalgebra::SVector::<f64, 8>::from([1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-            let (_, _, h8) = num_dual::hessian(
-                |x| {
-                    self.ed
-                        .w_at([x[0], x[1], x[2]], [x[3], x[4], x[5]], [x[6], x[7]])
-                },
-                &x,
-            )?;
-            h8.fixed_view::<6, 6>(0, 0).into_owned()
+            self.ed
+                .hessian_at_shift(c, k, eta)?
+                .fixed_view::<6, 6>(0, 0)
+                .into_owned()
         };
         let conv = 4.0 * N_PER_M_PER_EV_PER_A2;
         let c11 = h[(0, 0)] * conv;
