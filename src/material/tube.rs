@@ -36,6 +36,27 @@ pub fn relax_tube(
     a0: f64,
     chirality: Chirality,
 ) -> Result<RelaxedTube, MaterialError> {
+    relax_cylinder(rebo, a0, chirality, None)
+}
+
+/// The homogeneous tube at a prescribed axial stretch (of the reference sheet), relaxed in
+/// radius and inner shift: the exact reference for uniform axial loading (a periodic cell
+/// of any length). Energy minimised over the circumferential stretch only.
+pub fn axially_stretched_tube(
+    rebo: &Rebo,
+    a0: f64,
+    chirality: Chirality,
+    axial_stretch: f64,
+) -> Result<RelaxedTube, MaterialError> {
+    relax_cylinder(rebo, a0, chirality, Some(axial_stretch))
+}
+
+fn relax_cylinder(
+    rebo: &Rebo,
+    a0: f64,
+    chirality: Chirality,
+    axial: Option<f64>,
+) -> Result<RelaxedTube, MaterialError> {
     let lattice = ReferenceLattice::new(a0, chirality);
     let ed = EnergyDensity::new(rebo.clone(), lattice.clone());
     let kappa0 = 2.0 * std::f64::consts::PI / lattice.circumference();
@@ -45,14 +66,17 @@ pub fn relax_tube(
             Sym2::new(kappa0 * l.x, 0.0, 0.0),
         )
     };
-    let mut l = Vec2::new(1.0, 1.0);
+    let mut l = Vec2::new(1.0, axial.unwrap_or(1.0));
     let mut eta = Vec2::zeros();
     let mut steps = 0;
     let mut converged = false;
     for _ in 0..100 {
         let (c, k) = state(l);
         let e = ed.evaluate(c, k, &mut eta)?;
-        let g = Vec2::new(e.s.xx * l.x + e.m.xx * kappa0, e.s.yy * l.y);
+        let mut g = Vec2::new(e.s.xx * l.x + e.m.xx * kappa0, e.s.yy * l.y);
+        if axial.is_some() {
+            g.y = 0.0;
+        }
         if g.norm() < 1e-13 {
             converged = true;
             break;
@@ -63,7 +87,13 @@ pub fn relax_tube(
         j[(0, 0)] = 2.0 * l.x;
         j[(3, 0)] = kappa0;
         j[(1, 1)] = 2.0 * l.y;
-        let h = j.transpose() * t * j + nalgebra::Matrix2::new(e.s.xx, 0.0, 0.0, e.s.yy);
+        let mut h = j.transpose() * t * j + nalgebra::Matrix2::new(e.s.xx, 0.0, 0.0, e.s.yy);
+        if axial.is_some() {
+            // Only the radius moves: decouple l.y.
+            h[(0, 1)] = 0.0;
+            h[(1, 0)] = 0.0;
+            h[(1, 1)] = 1.0;
+        }
         let step = h
             .try_inverse()
             .map(|hi| -(hi * g))

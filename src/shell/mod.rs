@@ -4,15 +4,19 @@
 //!
 //! Data flow: [`bspline`] (bases) and [`quadrature`] (rules) -> [`wall`] (per-point data,
 //! kinematics, energy and gradient kernels) -> [`relax`] (L-BFGS); [`vdw`] couples two walls
-//! by the homogenised Lennard-Jones energy.
+//! by the homogenised Lennard-Jones energy; [`tube`] assembles walls and vdW pairs into one
+//! energy over one DOF vector; [`loading`] steps a load (compression) with clamped end rows.
 
 pub mod bspline;
+pub mod loading;
 pub mod quadrature;
 pub mod relax;
+pub mod tube;
 pub mod vdw;
 pub mod wall;
 
-pub use relax::{relax_wall, RelaxOptions, RelaxReport, Termination};
+pub use relax::{minimize, relax_wall, Objective, RelaxOptions, RelaxReport, Termination};
+pub use tube::{EnergyParts, Tube, TubeError, TubeObjective, TubeState, VdwSettings, WallPairs};
 pub use vdw::{LennardJones, VdwError, VdwPair};
 pub use wall::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,

@@ -20,6 +20,32 @@ use argmin::solver::quasinewton::LBFGS;
 use super::wall::{compute_wall_energy_gradient_into, ShellError, Wall};
 use crate::math::Vec2;
 
+/// A discrete energy over a DOF vector: what the minimiser needs. Implementors own their
+/// warm-start state (sublattice shifts, pair lists), hence `&mut self`.
+pub trait Objective {
+    type Error: std::error::Error + Send + Sync + 'static;
+    fn dof_count(&self) -> usize;
+    /// The energy (eV) at `x`; `grad` is OVERWRITTEN with dE/dx (eV/A).
+    fn energy_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, Self::Error>;
+}
+
+/// One wall on its own, with its shift buffer.
+pub struct WallObjective<'a> {
+    pub wall: &'a Wall,
+    pub eta: Vec<Vec2>,
+}
+
+impl Objective for WallObjective<'_> {
+    type Error = ShellError;
+    fn dof_count(&self) -> usize {
+        self.wall.dof_count()
+    }
+    fn energy_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, ShellError> {
+        grad.fill(0.0);
+        compute_wall_energy_gradient_into(self.wall, x, &mut self.eta, grad)
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RelaxOptions {
     pub max_iterations: u64,
@@ -88,9 +114,13 @@ pub struct RelaxReport {
 #[derive(Debug, thiserror::Error)]
 pub enum RelaxError {
     #[error(transparent)]
-    Shell(#[from] ShellError),
-    #[error("the fixed-DOF mask has {got} entries, the wall has {expected} DOFs")]
+    Model(Box<dyn std::error::Error + Send + Sync>),
+    #[error("the energy is {energy} at the start of the minimisation (non-finite): the state is outside the model's domain")]
+    NonFinite { energy: f64 },
+    #[error("the fixed-DOF mask has {got} entries, the model has {expected} DOFs")]
     MaskLength { expected: usize, got: usize },
+    #[error("the DOF vector has {got} entries, the model has {expected}")]
+    DofLength { expected: usize, got: usize },
     #[error("minimiser failed: {0}")]
     Solver(String),
 }
@@ -101,8 +131,8 @@ struct Cached {
     grad: Vec<f64>,
 }
 
-struct AdapterState {
-    eta: Vec<Vec2>,
+struct AdapterState<'o, O> {
+    objective: &'o mut O,
     cache: Option<Cached>,
     evaluations: usize,
     scratch: Vec<f64>,
@@ -111,21 +141,21 @@ struct AdapterState {
     anchor: Vec<f64>,
 }
 
-/// The wall as an argmin problem in scaled parameters p = sigma x. The mutable state lives
-/// outside: argmin's L-BFGS drops the problem when a line search fails.
-struct WallProblem<'a> {
-    wall: &'a Wall,
+/// The objective as an argmin problem in scaled parameters p = sigma x. The mutable state
+/// lives outside: argmin's L-BFGS drops the problem when a line search fails.
+struct Problem<'a, 'o, O> {
     sigma: f64,
     fixed: Option<&'a [bool]>,
-    state: &'a RefCell<AdapterState>,
+    state: &'a RefCell<AdapterState<'o, O>>,
 }
 
-impl WallProblem<'_> {
+impl<O: Objective> Problem<'_, '_, O> {
     /// Energy and gradient with respect to x = p / sigma (fixed DOFs zeroed), cached by x.
-    fn evaluate(&self, p: &[f64]) -> Result<(f64, Vec<f64>), ShellError> {
+    /// A non-finite energy or gradient is an error (argmin would otherwise carry NaN on).
+    fn evaluate(&self, p: &[f64]) -> Result<(f64, Vec<f64>), O::Error> {
         let mut st = self.state.borrow_mut();
         let AdapterState {
-            eta,
+            objective,
             cache,
             evaluations,
             scratch,
@@ -138,7 +168,10 @@ impl WallProblem<'_> {
             }
         }
         let mut grad = vec![0.0; p.len()];
-        let energy = compute_wall_energy_gradient_into(self.wall, scratch, eta, &mut grad)?;
+        let mut energy = objective.energy_gradient(scratch, &mut grad)?;
+        if !grad.iter().all(|g| g.is_finite()) {
+            energy = f64::NAN;
+        }
         if let Some(fixed) = self.fixed {
             for (g, &f) in grad.iter_mut().zip(fixed) {
                 if f {
@@ -156,15 +189,18 @@ impl WallProblem<'_> {
     }
 }
 
-impl CostFunction for WallProblem<'_> {
+impl<O: Objective> CostFunction for Problem<'_, '_, O> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> Result<f64, argmin::core::Error> {
-        Ok(self.evaluate(p)?.0)
+        // A trial step outside the model's domain (NaN) is reported as +inf, which the line
+        // search treats as "too far" and shortens.
+        let e = self.evaluate(p)?.0;
+        Ok(if e.is_finite() { e } else { f64::INFINITY })
     }
 }
 
-impl Gradient for WallProblem<'_> {
+impl<O: Objective> Gradient for Problem<'_, '_, O> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
@@ -187,14 +223,8 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
-/// Minimise the wall energy over `dofs` (updated in place), keeping the DOFs with
+/// Minimise the energy of one wall over `dofs` (updated in place), keeping the DOFs with
 /// `fixed[i] == true` at their values. `eta` is the per-quadrature-point warm start.
-///
-/// argmin's L-BFGS keeps every curvature pair, also those with s.y <= 0 that an inexact
-/// line search can leave near the round-off floor; the next direction may then not descend
-/// and the line search stops. Such a stop restarts L-BFGS from the current point with an
-/// empty history (at most `max_restarts` times, and only while the gradient keeps falling);
-/// the report records the restarts and the final reason.
 pub fn relax_wall(
     wall: &Wall,
     dofs: &mut [f64],
@@ -202,10 +232,40 @@ pub fn relax_wall(
     fixed: Option<&[bool]>,
     options: &RelaxOptions,
 ) -> Result<RelaxReport, RelaxError> {
+    let mut objective = WallObjective {
+        wall,
+        eta: std::mem::take(eta),
+    };
+    let report = minimize(&mut objective, dofs, fixed, options);
+    *eta = objective.eta;
+    report
+}
+
+/// Minimise `objective` over `dofs` (updated in place), keeping the DOFs with
+/// `fixed[i] == true` at their values.
+///
+/// argmin's L-BFGS keeps every curvature pair, also those with s.y <= 0 that an inexact
+/// line search can leave near the round-off floor; the next direction may then not descend
+/// and the line search stops. Such a stop restarts L-BFGS from the current point with an
+/// empty history (at most `max_restarts` times, and only while the gradient keeps falling);
+/// the report records the restarts and the final reason.
+pub fn minimize<O: Objective>(
+    objective: &mut O,
+    dofs: &mut [f64],
+    fixed: Option<&[bool]>,
+    options: &RelaxOptions,
+) -> Result<RelaxReport, RelaxError> {
+    let n = objective.dof_count();
+    if dofs.len() != n {
+        return Err(RelaxError::DofLength {
+            expected: n,
+            got: dofs.len(),
+        });
+    }
     if let Some(f) = fixed {
-        if f.len() != wall.dof_count() {
+        if f.len() != n {
             return Err(RelaxError::MaskLength {
-                expected: wall.dof_count(),
+                expected: n,
                 got: f.len(),
             });
         }
@@ -214,14 +274,13 @@ pub fn relax_wall(
     // Euclidean tolerance, as argmin's L-BFGS tests it.
     let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
     let cell = RefCell::new(AdapterState {
-        eta: std::mem::take(eta),
+        objective,
         cache: None,
         evaluations: 0,
         scratch: vec![0.0; dofs.len()],
         anchor: dofs.to_vec(),
     });
-    let problem = |sigma| WallProblem {
-        wall,
+    let problem = |sigma| Problem {
         sigma,
         fixed,
         state: &cell,
@@ -231,7 +290,12 @@ pub fn relax_wall(
     let mut last_stop = None;
     let mut previous_norm = f64::INFINITY;
     let (energy, gradient_norm, termination) = loop {
-        let (energy, g) = problem(1.0).evaluate(dofs)?;
+        let (energy, g) = problem(1.0)
+            .evaluate(dofs)
+            .map_err(|e| RelaxError::Model(Box::new(e)))?;
+        if !energy.is_finite() {
+            return Err(RelaxError::NonFinite { energy });
+        }
         let gradient_norm = norm(&g);
         let stop = if gradient_norm < tol {
             Some(Termination::Converged)
@@ -292,7 +356,6 @@ pub fn relax_wall(
         };
     };
     let st = cell.into_inner();
-    *eta = st.eta;
     Ok(RelaxReport {
         energy_ev: energy,
         gradient_rms_ev_per_a: gradient_norm / (free_dofs.max(1) as f64).sqrt(),
@@ -329,15 +392,18 @@ mod tests {
     fn cost_then_gradient_at_one_point_is_one_pass() {
         let wall = small_wall();
         let x = wall.cylinder(3.4, 1.0);
-        let cell = RefCell::new(AdapterState {
+        let mut objective = WallObjective {
+            wall: &wall,
             eta: wall.initial_shifts(),
+        };
+        let cell = RefCell::new(AdapterState {
+            objective: &mut objective,
             cache: None,
             evaluations: 0,
             scratch: vec![0.0; x.len()],
             anchor: x.clone(),
         });
-        let problem = WallProblem {
-            wall: &wall,
+        let problem = Problem {
             sigma: 2.0,
             fixed: None,
             state: &cell,

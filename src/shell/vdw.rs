@@ -13,7 +13,7 @@
 //!   E = sum_{p in A} sum_{q in B} (rho_A w_p) (rho_B w_q) V_s(|x_p - x_q|),
 //! x_p = sum_I N_I(p) X_I. The gradient is chained to the control points through the
 //! stored basis values (and to the period vector T of periodic walls by [`Wall::scatter_add`]).
-//! No periodic images are searched: a periodic wall interacts as its one reference period.
+//! Periodic walls interact with the periodic images of the other wall (see [`VdwPair`]).
 //!
 //! Neighbour search: a uniform grid (cell size r_cut + skin) over the points of B; the pair
 //! list (CSR, for each point of A the points of B closer than r_cut + skin) is kept in a
@@ -22,7 +22,7 @@
 
 use rayon::prelude::*;
 
-use super::wall::{ShellError, Wall, NODES};
+use super::wall::{Sampling, ShellError, Wall};
 use crate::math::Vec3;
 
 /// Girifalco et al. (2000) C6 (eV A^6).
@@ -48,6 +48,10 @@ pub enum VdwError {
         expected: usize,
         got: usize,
     },
+    #[error("the axial period |T| = {0} A of a periodic wall must be positive")]
+    Period(f64),
+    #[error("vdW between an open and a periodic wall: give both walls the same axial ends")]
+    MixedEnds,
     #[error(transparent)]
     Shell(#[from] ShellError),
 }
@@ -195,10 +199,20 @@ struct PairList {
 
 /// The vdW interaction of one ordered pair of walls (A, B), with its cached pair list.
 /// Use one `VdwPair` per wall pair; a change in the number of points forces a rebuild.
+///
+/// Sample points: by default the walls' own (intra-wall) quadrature points; with
+/// [`VdwPair::with_quadrature`] a separate Gauss rule per span, built once per wall.
+///
+/// Periodic walls (both must then be periodic with the same axial period): every point of A
+/// in the reference period interacts with all images x_q + k T of B within the cutoff,
+/// |k| <= ceil((r_cut + skin) / |T|), so the energy is that of one period of the infinite
+/// pair, and dE/dT collects sum_k k dE/dx_(q,k).
 #[derive(Debug, Clone)]
 pub struct VdwPair {
     lj: LennardJones,
     skin: f64,
+    orders: Option<[usize; 2]>,
+    samplings: Option<[Sampling; 2]>,
     list: Option<PairList>,
     builds: usize,
 }
@@ -210,9 +224,18 @@ impl VdwPair {
         Ok(Self {
             lj,
             skin,
+            orders: None,
+            samplings: None,
             list: None,
             builds: 0,
         })
+    }
+
+    /// Sample both walls with `orders` = [around, along] Gauss points per span (1..=4 each).
+    pub fn with_quadrature(mut self, orders: [usize; 2]) -> Self {
+        self.orders = Some(orders);
+        self.samplings = None;
+        self
     }
 
     pub fn law(&self) -> &LennardJones {
@@ -255,22 +278,68 @@ impl VdwPair {
         }
     }
 
-    /// The quadrature points of both walls at their DOFs, with the pair list brought up to
-    /// date.
+    fn ensure_samplings(&mut self, a: &Wall, b: &Wall) -> Result<(), VdwError> {
+        let fits = |s: &Sampling, w: &Wall| {
+            s.value.len() == w.elements().len() * s.points_per_element
+                && s.orders == self.orders.unwrap_or(w.mesh().quadrature)
+        };
+        match &self.samplings {
+            Some([sa, sb]) if fits(sa, a) && fits(sb, b) => {}
+            _ => {
+                self.samplings = Some([
+                    a.sampling(self.orders.unwrap_or(a.mesh().quadrature))?,
+                    b.sampling(self.orders.unwrap_or(b.mesh().quadrature))?,
+                ]);
+            }
+        }
+        Ok(())
+    }
+
+    /// The sample points of both walls at their DOFs (B with its periodic images), with the
+    /// pair list brought up to date.
     fn prepare(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<Points, VdwError> {
-        let xa = a.positions(da)?;
-        let xb = b.positions(db)?;
-        self.update(&xa, &xb);
+        self.ensure_samplings(a, b)?;
+        let [sa, sb] = self.samplings.as_ref().expect("samplings built");
+        let xa = a.sample_positions(sa, da)?;
+        let xb = b.sample_positions(sb, db)?;
+        let images = match (a.period(da), b.period(db)) {
+            (None, None) => 0,
+            (Some(_), Some(t)) => {
+                let len = t.norm();
+                if !(len.is_finite() && len > 0.0) {
+                    return Err(VdwError::Period(len));
+                }
+                ((self.lj.r_cut + self.skin) / len).ceil() as i32
+            }
+            _ => return Err(VdwError::MixedEnds),
+        };
+        let t = b.period(db).unwrap_or_else(Vec3::zeros);
+        let rho_a = 1.0 / a.density().lattice.area_per_atom();
+        let rho_b = 1.0 / b.density().lattice.area_per_atom();
+        let mut xb_all = Vec::with_capacity(xb.len() * (2 * images as usize + 1));
+        for k in -images..=images {
+            xb_all.extend(xb.iter().map(|x| x + t * k as f64));
+        }
+        let wa = sa.weight.iter().map(|w| rho_a * w).collect();
+        let wb: Vec<f64> = sb.weight.iter().map(|w| rho_b * w).collect();
+        self.update(&xa, &xb_all);
+        let nb = xb.len();
         Ok(Points {
-            wa: atom_weights(a),
-            pb: packed(&xb, &atom_weights(b)),
+            wa,
+            pb: xb_all
+                .iter()
+                .enumerate()
+                .map(|(i, x)| [x.x, x.y, x.z, wb[i % nb]])
+                .collect(),
             xa,
+            nb,
+            images,
         })
     }
 
     /// E between the walls at DOFs `da` (wall `a`) and `db` (wall `b`).
     pub fn energy(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<f64, VdwError> {
-        let Points { xa, wa, pb } = self.prepare(a, da, b, db)?;
+        let Points { xa, wa, pb, .. } = self.prepare(a, da, b, db)?;
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
         let e = (0..xa.len())
@@ -312,18 +381,24 @@ impl VdwPair {
                 });
             }
         }
-        let Points { xa, wa, pb } = self.prepare(a, da, b, db)?;
+        let Points {
+            xa,
+            wa,
+            pb,
+            nb,
+            images,
+        } = self.prepare(a, da, b, db)?;
         let l = self.list.as_ref().expect("pair list built");
         let lj = self.lj;
-        let nb = pb.len();
+        let nb_all = pb.len();
         let rc2 = lj.r_cut * lj.r_cut;
         let mut fa = vec![Vec3::zeros(); xa.len()];
-        let (e, fb) = fa
+        let (e, fb_all) = fa
             .par_iter_mut()
             .enumerate()
             .with_min_len(256)
             .fold(
-                || (0.0, vec![Vec3::zeros(); nb]),
+                || (0.0, vec![Vec3::zeros(); nb_all]),
                 |(mut e, mut fb), (p, fp)| {
                     let x = xa[p];
                     let mut ep = 0.0;
@@ -354,7 +429,7 @@ impl VdwPair {
                 },
             )
             .reduce(
-                || (0.0, vec![Vec3::zeros(); nb]),
+                || (0.0, vec![Vec3::zeros(); nb_all]),
                 |(e1, mut f1), (e2, f2)| {
                     for (x, y) in f1.iter_mut().zip(&f2) {
                         *x += y;
@@ -362,45 +437,37 @@ impl VdwPair {
                     (e1 + e2, f1)
                 },
             );
-        chain_to_dofs(a, &fa, ga);
-        chain_to_dofs(b, &fb, gb);
+        // Fold the images back onto their points; image k moves with k T.
+        let mut fb = vec![Vec3::zeros(); nb];
+        let mut gt = Vec3::zeros();
+        for (i, f) in fb_all.iter().enumerate() {
+            fb[i % nb] += f;
+            gt += f * ((i / nb) as i32 - images) as f64;
+        }
+        let [sa, sb] = self.samplings.as_ref().expect("samplings built");
+        a.sample_scatter_add(sa, &fa, ga);
+        b.sample_scatter_add(sb, &fb, gb);
+        if let Some(t) = b.period_offset() {
+            for d in 0..3 {
+                gb[t + d] += gt[d];
+            }
+        }
         Ok(e)
     }
 }
 
-/// Positions and atom weights of B side by side, [x, y, z, rho w].
 /// What both kernels need of the two walls at given DOFs.
 struct Points {
-    /// Quadrature-point positions of wall A.
+    /// Sample-point positions of wall A.
     xa: Vec<Vec3>,
     /// Atom weights rho w_p of wall A's points.
     wa: Vec<f64>,
-    /// Wall B's points packed as (x, y, z, rho w_q).
+    /// Wall B's points and their images (image-major, k = -images..=images), packed as
+    /// (x, y, z, rho w_q).
     pb: Vec<[f64; 4]>,
-}
-
-fn packed(x: &[Vec3], w: &[f64]) -> Vec<[f64; 4]> {
-    x.iter().zip(w).map(|(x, &w)| [x.x, x.y, x.z, w]).collect()
-}
-
-/// rho w_p: atoms carried by each quadrature point.
-fn atom_weights(w: &Wall) -> Vec<f64> {
-    let rho = 1.0 / w.density().lattice.area_per_atom();
-    w.points().iter().map(|q| rho * q.weight).collect()
-}
-
-/// Add sum_p N_I(p) f_p into the DOF gradient (x_p = sum_I N_I(p) X_I).
-fn chain_to_dofs(w: &Wall, f: &[Vec3], grad: &mut [f64]) {
-    let q = w.points_per_element();
-    for e in 0..w.elements().len() {
-        let mut local = [Vec3::zeros(); NODES];
-        for (qp, fp) in w.element_points(e).iter().zip(&f[e * q..(e + 1) * q]) {
-            for (l, &n) in local.iter_mut().zip(&qp.value) {
-                *l += fp * n;
-            }
-        }
-        w.scatter_add(e, &local, grad);
-    }
+    /// Points of B per image.
+    nb: usize,
+    images: i32,
 }
 
 /// Pairs (p in A, q in B) with |x_p - x_q| < cut, by a uniform grid of cell size `cut` over B.

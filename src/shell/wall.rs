@@ -388,6 +388,82 @@ impl Wall {
     }
 }
 
+/// A second set of surface sample points on a wall, for terms integrated with their own
+/// quadrature (the vdW double integral): per point the 16 basis values and the Gauss weight
+/// times the span area, element-major, `points_per_element` consecutive points per element.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sampling {
+    pub orders: [usize; 2],
+    pub points_per_element: usize,
+    pub value: Vec<[f64; NODES]>,
+    /// Reference area carried by each point (A^2).
+    pub weight: Vec<f64>,
+}
+
+impl Wall {
+    /// Gauss-Legendre sample points of `orders` = [around, along] points per span.
+    pub fn sampling(&self, orders: [usize; 2]) -> Result<Sampling, ShellError> {
+        let rules = [gauss_legendre(orders[0])?, gauss_legendre(orders[1])?];
+        let ppe = rules[0].len() * rules[1].len();
+        let n = self.elements.len() * ppe;
+        let (mut value, mut weight) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        let h = self.spacing;
+        for el in &self.elements {
+            let [s1, s2] = el.spans;
+            for (&t2, &w2) in rules[1].points.iter().zip(&rules[1].weights) {
+                let b2 = self.bases[1].eval_span(s2, t2);
+                for (&t1, &w1) in rules[0].points.iter().zip(&rules[0].weights) {
+                    let b1 = self.bases[0].eval_span(s1, t1);
+                    let qp = tensor_point(&b1, &b2, [s1 as f64 + t1, s2 as f64 + t2], w1 * w2, h);
+                    value.push(qp.value);
+                    weight.push(qp.weight);
+                }
+            }
+        }
+        Ok(Sampling {
+            orders,
+            points_per_element: ppe,
+            value,
+            weight,
+        })
+    }
+
+    /// Surface positions at the points of `sampling` (from [`Wall::sampling`] of this wall).
+    pub fn sample_positions(
+        &self,
+        sampling: &Sampling,
+        dofs: &[f64],
+    ) -> Result<Vec<Vec3>, ShellError> {
+        self.check_dofs(dofs)?;
+        let q = sampling.points_per_element;
+        let mut out = Vec::with_capacity(sampling.value.len());
+        for e in 0..self.elements.len() {
+            let xe = self.gather(e, dofs);
+            for v in &sampling.value[e * q..(e + 1) * q] {
+                out.push((0..NODES).map(|k| xe[k] * v[k]).sum());
+            }
+        }
+        Ok(out)
+    }
+
+    /// Add sum_p N_I(p) f_p (f_p = dE/dx_p at the sample points) into the DOF gradient.
+    pub fn sample_scatter_add(&self, sampling: &Sampling, f: &[Vec3], grad: &mut [f64]) {
+        let q = sampling.points_per_element;
+        for e in 0..self.elements.len() {
+            let mut local = [Vec3::zeros(); NODES];
+            for (v, fp) in sampling.value[e * q..(e + 1) * q]
+                .iter()
+                .zip(&f[e * q..(e + 1) * q])
+            {
+                for (l, &n) in local.iter_mut().zip(v) {
+                    *l += fp * n;
+                }
+            }
+            self.scatter_add(e, &local, grad);
+        }
+    }
+}
+
 fn tensor_point(
     b1: &SpanBasis,
     b2: &SpanBasis,

@@ -1,0 +1,354 @@
+//! Load stepping: axial compression of an open tube by its clamped end rows.
+//!
+//! Boundary conditions act on the end rows of the discretisation (PHYSICS.md section 4):
+//! the first and last `rows` control rows of every wall are held (all three coordinates; two
+//! rows fix position and slope, i.e. a clamped edge). The bottom rows stay where the
+//! free-ended relaxation left them; the top rows of all walls move together along -z by
+//! Delta = strain L0, L0 the relaxed distance between the end rows of wall 0 (a rigid grip).
+//!
+//! Each step starts from the previous equilibrium mapped affinely to the new length (a
+//! predictor that leaves only the non-affine part to the minimiser) and is minimised by
+//! [`minimize`]. A step that does not converge is retried from the last equilibrium with half
+//! the strain increment, up to `max_halvings` times; then the run stops.
+//!
+//! Reported per step: the energy split (relative to the relaxed unloaded state), the axial
+//! reaction F = -sum over the top clamped rows of dE/dz (eV/A, positive in compression,
+//! = dE/dDelta), iterations, evaluations and the termination reason.
+
+use std::time::Instant;
+
+use super::relax::{minimize, RelaxOptions, RelaxReport, Termination};
+use super::tube::{EnergyParts, Tube, TubeError, TubeObjective, TubeState};
+use super::wall::AxialEnds;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Tube(#[from] TubeError),
+    #[error(transparent)]
+    Relax(#[from] super::relax::RelaxError),
+    #[error("compression needs open walls (axial ends \"Open\"); this tube is periodic")]
+    NotOpen,
+    #[error("clamping {rows} rows at each end leaves no free row on wall {wall} ({total} rows); use fewer clamped rows or more axial spans")]
+    TooFewRows {
+        wall: usize,
+        rows: usize,
+        total: usize,
+    },
+    #[error("clamped rows must be at least 1")]
+    NoClamp,
+}
+
+/// Options of a load-stepping run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepOptions {
+    pub relax: RelaxOptions,
+    /// Halvings of the strain increment allowed for one scene step.
+    pub max_halvings: usize,
+}
+
+impl Default for StepOptions {
+    fn default() -> Self {
+        Self {
+            relax: RelaxOptions::default(),
+            max_halvings: 4,
+        }
+    }
+}
+
+/// One accepted (or, for the last one of a failed run, attempted) equilibrium.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StepRecord {
+    /// Running index of recorded states, 0 = the relaxed unloaded tube.
+    pub step: usize,
+    /// The scene step this state belongs to (halved sub-steps share the target).
+    pub target_step: usize,
+    /// Axial strain Delta / L0 (compression positive).
+    pub load: f64,
+    /// Energy split relative to the relaxed unloaded state (eV).
+    pub energy: EnergyParts,
+    /// Axial reaction on the moving grip (eV/A, positive in compression).
+    pub reaction_ev_per_a: f64,
+    pub iterations: u64,
+    pub evaluations: usize,
+    pub restarts: usize,
+    pub converged: bool,
+    pub termination: Termination,
+    pub gradient_rms_ev_per_a: f64,
+    /// Halvings of the increment that led to this state.
+    pub halvings: usize,
+    pub wall_time_s: f64,
+}
+
+/// The clamp of a compression run: masks and the reference grip positions.
+#[derive(Debug, Clone)]
+pub struct Compression {
+    /// Rows held at each end.
+    pub rows: usize,
+    fixed: Vec<bool>,
+    /// Global z DOF indices of the top clamped rows, and their relaxed values.
+    top_z: Vec<usize>,
+    top_ref: Vec<f64>,
+    /// z of the bottom edge of wall 0 and the relaxed length L0 (A).
+    z_bottom: f64,
+    length: f64,
+}
+
+impl Compression {
+    /// Clamp `rows` end rows of every wall of `tube` at the relaxed state `dofs`.
+    pub fn new(tube: &Tube, dofs: &[f64], rows: usize) -> Result<Self, LoadError> {
+        if rows == 0 {
+            return Err(LoadError::NoClamp);
+        }
+        let mut fixed = vec![false; tube.dof_count()];
+        let mut top_z = Vec::new();
+        for (w, wall) in tube.walls().iter().enumerate() {
+            if wall.mesh().ends != AxialEnds::Open {
+                return Err(LoadError::NotOpen);
+            }
+            let total = wall.rows();
+            if 2 * rows >= total {
+                return Err(LoadError::TooFewRows {
+                    wall: w,
+                    rows,
+                    total,
+                });
+            }
+            for j in (0..rows).chain(total - rows..total) {
+                for i in 0..wall.mesh().columns {
+                    for d in 0..3 {
+                        fixed[tube.dof_index(w, i, j, d)] = true;
+                    }
+                    if j >= total - rows {
+                        top_z.push(tube.dof_index(w, i, j, 2));
+                    }
+                }
+            }
+        }
+        let wall = &tube.walls()[0];
+        let n1 = wall.mesh().columns;
+        let mean_z = |j: usize| {
+            (0..n1)
+                .map(|i| dofs[tube.dof_index(0, i, j, 2)])
+                .sum::<f64>()
+                / n1 as f64
+        };
+        let z_bottom = mean_z(0);
+        let length = mean_z(wall.rows() - 1) - z_bottom;
+        let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
+        Ok(Self {
+            rows,
+            fixed,
+            top_z,
+            top_ref,
+            z_bottom,
+            length,
+        })
+    }
+
+    pub fn fixed(&self) -> &[bool] {
+        &self.fixed
+    }
+    /// Relaxed length between the end rows of wall 0 (A).
+    pub fn length_a(&self) -> f64 {
+        self.length
+    }
+
+    /// Map `dofs` (at strain `from`) to strain `to`: the free z are scaled about the bottom
+    /// edge by (1 - to) / (1 - from), the top grip is translated rigidly to its relaxed
+    /// position minus `to` L0, the bottom grip stays.
+    pub fn predict(&self, dofs: &mut [f64], from: f64, to: f64) {
+        let f = (1.0 - to) / (1.0 - from);
+        for (k, z) in dofs.iter_mut().enumerate().skip(2).step_by(3) {
+            if !self.fixed[k] {
+                *z = self.z_bottom + (*z - self.z_bottom) * f;
+            }
+        }
+        for (&i, &z) in self.top_z.iter().zip(&self.top_ref) {
+            dofs[i] = z - to * self.length;
+        }
+    }
+
+    /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
+    pub fn reaction(&self, grad: &[f64]) -> f64 {
+        -self.top_z.iter().map(|&i| grad[i]).sum::<f64>()
+    }
+}
+
+/// Relax a tube without constraints (free ends or periodic cell); returns the report.
+pub fn relax_free(
+    tube: &Tube,
+    state: &mut TubeState,
+    dofs: &mut [f64],
+    options: &RelaxOptions,
+) -> Result<RelaxReport, LoadError> {
+    let mut obj = TubeObjective::new(tube, std::mem::replace(state, tube.state()?));
+    let report = minimize(&mut obj, dofs, None, options);
+    *state = obj.state;
+    Ok(report?)
+}
+
+/// Deterministic pseudo-random numbers (splitmix64), uniform in [-1, 1).
+pub struct SplitMix(u64);
+
+impl SplitMix {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub fn next_symmetric(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+/// Seed an imperfection: move every control point radially (about the z axis) by
+/// amplitude * xi, xi uniform in [-1, 1) from `seed`. Deterministic for a given seed.
+pub fn seed_imperfection(tube: &Tube, dofs: &mut [f64], amplitude_a: f64, seed: u64) {
+    let mut rng = SplitMix::new(seed);
+    for (w, wall) in tube.walls().iter().enumerate() {
+        for j in 0..wall.rows() {
+            for i in 0..wall.mesh().columns {
+                let k = tube.dof_index(w, i, j, 0);
+                let (x, y) = (dofs[k], dofs[k + 1]);
+                let r = (x * x + y * y).sqrt();
+                if r > 0.0 {
+                    let a = amplitude_a * rng.next_symmetric();
+                    dofs[k] += a * x / r;
+                    dofs[k + 1] += a * y / r;
+                }
+            }
+        }
+    }
+}
+
+/// Evaluate the energy split and the reaction at an equilibrium.
+fn measure(
+    tube: &Tube,
+    state: &mut TubeState,
+    dofs: &[f64],
+    clamp: &Compression,
+) -> Result<(EnergyParts, f64), LoadError> {
+    let mut grad = vec![0.0; dofs.len()];
+    let parts = tube.energy_gradient(dofs, state, &mut grad)?;
+    Ok((parts, clamp.reaction(&grad)))
+}
+
+/// What a compression run returns: the records, and whether it completed every scene step.
+#[derive(Debug, Clone)]
+pub struct CompressionRun {
+    pub records: Vec<StepRecord>,
+    pub reference: EnergyParts,
+    pub length_a: f64,
+    /// `None` if every scene step was reached; otherwise why the run stopped.
+    pub stopped: Option<String>,
+}
+
+/// Compress `tube` from the relaxed state `dofs` through the target strains `strains`
+/// (increasing, > 0), clamping `rows` end rows. `observe` is called after every recorded
+/// state with the record and the DOFs (for morphology output and progress).
+pub fn compress(
+    tube: &Tube,
+    mut state: TubeState,
+    mut dofs: Vec<f64>,
+    rows: usize,
+    strains: &[f64],
+    options: &StepOptions,
+    observe: &mut dyn FnMut(&StepRecord, &[f64]),
+) -> Result<CompressionRun, LoadError> {
+    let clamp = Compression::new(tube, &dofs, rows)?;
+    let (reference, reaction0) = measure(tube, &mut state, &dofs, &clamp)?;
+    let mut records = Vec::with_capacity(strains.len() + 1);
+    let first = StepRecord {
+        step: 0,
+        target_step: 0,
+        load: 0.0,
+        energy: EnergyParts::default(),
+        reaction_ev_per_a: reaction0,
+        iterations: 0,
+        evaluations: 1,
+        restarts: 0,
+        converged: true,
+        termination: Termination::Converged,
+        gradient_rms_ev_per_a: 0.0,
+        halvings: 0,
+        wall_time_s: 0.0,
+    };
+    observe(&first, &dofs);
+    records.push(first);
+    let mut strain = 0.0;
+    let mut stopped = None;
+    'targets: for (t, &target) in strains.iter().enumerate() {
+        let mut halvings = 0;
+        while strain < target {
+            let increment = (target - strain) / f64::powi(2.0, halvings as i32);
+            let next = if halvings == 0 {
+                target
+            } else {
+                strain + increment
+            };
+            let start = Instant::now();
+            let mut trial = dofs.clone();
+            clamp.predict(&mut trial, strain, next);
+            let mut obj = TubeObjective::new(tube, state.clone());
+            let outcome = minimize(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
+            let mut trial_state = obj.state;
+            let evaluations = obj.evaluations;
+            let converged = matches!(&outcome, Ok(r) if r.termination == Termination::Converged);
+            if !converged && halvings < options.max_halvings {
+                halvings += 1;
+                continue;
+            }
+            let report = match outcome {
+                Ok(r) => r,
+                Err(e) => {
+                    stopped = Some(format!(
+                        "step {} (strain {next:.5}): {e} after {halvings} halvings",
+                        t + 1
+                    ));
+                    break 'targets;
+                }
+            };
+            let (parts, reaction) = measure(tube, &mut trial_state, &trial, &clamp)?;
+            let record = StepRecord {
+                step: records.len(),
+                target_step: t + 1,
+                load: next,
+                energy: parts - reference,
+                reaction_ev_per_a: reaction,
+                iterations: report.iterations,
+                evaluations: evaluations + 1,
+                restarts: report.restarts,
+                converged,
+                termination: report.termination.clone(),
+                gradient_rms_ev_per_a: report.gradient_rms_ev_per_a,
+                halvings,
+                wall_time_s: start.elapsed().as_secs_f64(),
+            };
+            observe(&record, &trial);
+            records.push(record);
+            if !converged {
+                stopped = Some(format!(
+                    "step {} (strain {next:.5}) did not converge after {halvings} halvings: {:?}",
+                    t + 1,
+                    report.termination
+                ));
+                break 'targets;
+            }
+            dofs = trial;
+            state = trial_state;
+            strain = next;
+            // After a successful sub-step, try the rest of the way in one go again.
+            halvings = halvings.saturating_sub(1);
+        }
+    }
+    Ok(CompressionRun {
+        records,
+        reference,
+        length_a: clamp.length_a(),
+        stopped,
+    })
+}

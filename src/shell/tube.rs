@@ -1,0 +1,397 @@
+//! A multi-walled tube: coaxial walls with one global DOF vector, the intra-wall energy of
+//! each wall and the homogenised vdW energy of the chosen wall pairs.
+//!
+//! Global DOF layout: the control points of wall 0, then wall 1, ... (3 per point), then, for
+//! periodic tubes, ONE axial period vector T (3) shared by all walls: the walls of a periodic
+//! cell must repeat together, or the vdW images would not be those of one crystal.
+//!
+//! Energies are split as PHYSICS.md section 6 asks (intra-wall, vdW, bridges); bridges are
+//! not modelled yet and contribute zero.
+
+use super::vdw::{LennardJones, VdwError, VdwPair};
+use super::wall::{
+    compute_wall_energy, compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall,
+};
+use crate::math::{Vec2, Vec3};
+
+/// Which wall pairs interact through vdW.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WallPairs {
+    /// Neighbouring walls only, (i, i + 1).
+    Adjacent,
+    /// Every pair i < j.
+    All,
+    /// No vdW.
+    None,
+}
+
+impl WallPairs {
+    pub fn pairs(&self, walls: usize) -> Vec<(usize, usize)> {
+        match self {
+            Self::Adjacent => (1..walls).map(|i| (i - 1, i)).collect(),
+            Self::All => (0..walls)
+                .flat_map(|i| (i + 1..walls).map(move |j| (i, j)))
+                .collect(),
+            Self::None => Vec::new(),
+        }
+    }
+}
+
+/// The vdW set-up of a tube.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VdwSettings {
+    pub law: LennardJones,
+    pub pairs: WallPairs,
+    /// Gauss points per span [around, along] for the vdW sample points.
+    pub quadrature: [usize; 2],
+    /// Pair-list skin (A).
+    pub skin_a: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TubeError {
+    #[error("a tube needs at least one wall")]
+    NoWalls,
+    #[error("wall {wall}: {what} differs from wall 0 ({detail}); all walls of a tube share it")]
+    Mismatch {
+        wall: usize,
+        what: &'static str,
+        detail: String,
+    },
+    #[error("the DOF vector has {got} entries, the tube has {expected}")]
+    Length { expected: usize, got: usize },
+    #[error("wall {wall}: {source}")]
+    Wall {
+        wall: usize,
+        #[source]
+        source: ShellError,
+    },
+    #[error("vdW between walls {a} and {b}: {source}")]
+    Vdw {
+        a: usize,
+        b: usize,
+        #[source]
+        source: VdwError,
+    },
+}
+
+/// The energy of a tube state, split by term (eV).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct EnergyParts {
+    pub intrawall_ev: f64,
+    pub vdw_ev: f64,
+    pub bridge_ev: f64,
+}
+
+impl EnergyParts {
+    pub fn total(&self) -> f64 {
+        self.intrawall_ev + self.vdw_ev + self.bridge_ev
+    }
+}
+
+impl std::ops::Sub for EnergyParts {
+    type Output = Self;
+    fn sub(self, o: Self) -> Self {
+        Self {
+            intrawall_ev: self.intrawall_ev - o.intrawall_ev,
+            vdw_ev: self.vdw_ev - o.vdw_ev,
+            bridge_ev: self.bridge_ev - o.bridge_ev,
+        }
+    }
+}
+
+/// The immutable discretisation of a tube.
+#[derive(Debug, Clone)]
+pub struct Tube {
+    walls: Vec<Wall>,
+    /// Offset of each wall's control points in the global DOF vector.
+    offsets: Vec<usize>,
+    period: Option<usize>,
+    dof_count: usize,
+    pairs: Vec<(usize, usize)>,
+    vdw: Option<VdwSettings>,
+}
+
+impl Tube {
+    pub fn new(walls: Vec<Wall>, vdw: Option<VdwSettings>) -> Result<Self, TubeError> {
+        let first = walls.first().ok_or(TubeError::NoWalls)?;
+        let (ends, length) = (first.mesh().ends, first.mesh().length_a);
+        for (i, w) in walls.iter().enumerate() {
+            if w.mesh().ends != ends {
+                return Err(TubeError::Mismatch {
+                    wall: i,
+                    what: "the axial end treatment",
+                    detail: format!("{:?} vs {:?}", w.mesh().ends, ends),
+                });
+            }
+            if (w.mesh().length_a - length).abs() > 1e-12 * length {
+                return Err(TubeError::Mismatch {
+                    wall: i,
+                    what: "the reference length",
+                    detail: format!("{} A vs {} A", w.mesh().length_a, length),
+                });
+            }
+        }
+        let mut offsets = Vec::with_capacity(walls.len());
+        let mut n = 0;
+        for w in &walls {
+            offsets.push(n);
+            n += 3 * w.control_points();
+        }
+        let period = (ends == AxialEnds::Periodic).then_some(n);
+        let dof_count = n + if period.is_some() { 3 } else { 0 };
+        let pairs = vdw
+            .as_ref()
+            .map_or_else(Vec::new, |v| v.pairs.pairs(walls.len()));
+        Ok(Self {
+            walls,
+            offsets,
+            period,
+            dof_count,
+            pairs,
+            vdw,
+        })
+    }
+
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+    pub fn dof_count(&self) -> usize {
+        self.dof_count
+    }
+    /// Offset of wall `i`'s control points in the global DOF vector.
+    pub fn offset(&self, i: usize) -> usize {
+        self.offsets[i]
+    }
+    /// Offset of the shared period vector T (periodic tubes).
+    pub fn period_offset(&self) -> Option<usize> {
+        self.period
+    }
+    /// The interacting wall pairs (i < j).
+    pub fn vdw_pairs(&self) -> &[(usize, usize)] {
+        &self.pairs
+    }
+    pub fn vdw(&self) -> Option<&VdwSettings> {
+        self.vdw.as_ref()
+    }
+
+    /// Global DOF index of coordinate `d` of control point (column `i`, row `j`) of `wall`.
+    pub fn dof_index(&self, wall: usize, i: usize, j: usize, d: usize) -> usize {
+        self.offsets[wall] + 3 * self.walls[wall].control_index(i, j) + d
+    }
+
+    /// Wall `i`'s own DOF vector (its control points, then T) cut from the global one.
+    pub fn wall_dofs(&self, i: usize, dofs: &[f64]) -> Vec<f64> {
+        let w = &self.walls[i];
+        let o = self.offsets[i];
+        let mut out = dofs[o..o + 3 * w.control_points()].to_vec();
+        if let Some(t) = self.period {
+            out.extend_from_slice(&dofs[t..t + 3]);
+        }
+        out
+    }
+
+    /// Add a wall's DOF gradient into the global one.
+    fn add_wall_gradient(&self, i: usize, local: &[f64], grad: &mut [f64]) {
+        let n = 3 * self.walls[i].control_points();
+        let o = self.offsets[i];
+        for (g, l) in grad[o..o + n].iter_mut().zip(&local[..n]) {
+            *g += l;
+        }
+        if let Some(t) = self.period {
+            for d in 0..3 {
+                grad[t + d] += local[n + d];
+            }
+        }
+    }
+
+    /// The global DOFs of coaxial cylinders of the given radii (see [`Wall::cylinder`]).
+    pub fn cylinders(&self, radii: &[f64], axial_stretch: f64) -> Vec<f64> {
+        let mut dofs = vec![0.0; self.dof_count];
+        for (i, (w, &r)) in self.walls.iter().zip(radii).enumerate() {
+            let x = w.cylinder(r, axial_stretch);
+            let n = 3 * w.control_points();
+            dofs[self.offsets[i]..self.offsets[i] + n].copy_from_slice(&x[..n]);
+            if let Some(t) = self.period {
+                dofs[t..t + 3].copy_from_slice(&x[n..n + 3]);
+            }
+        }
+        dofs
+    }
+
+    /// Fresh mutable state: warm-start shifts and empty pair lists.
+    pub fn state(&self) -> Result<TubeState, TubeError> {
+        let vdw = match &self.vdw {
+            None => Vec::new(),
+            Some(v) => self
+                .pairs
+                .iter()
+                .map(|&(a, b)| {
+                    VdwPair::new(v.law, v.skin_a)
+                        .map(|p| p.with_quadrature(v.quadrature))
+                        .map_err(|source| TubeError::Vdw { a, b, source })
+                })
+                .collect::<Result<_, _>>()?,
+        };
+        Ok(TubeState {
+            eta: self.walls.iter().map(Wall::initial_shifts).collect(),
+            vdw,
+            scale: vec![1.0; self.walls.len()],
+        })
+    }
+
+    fn check(&self, dofs: &[f64]) -> Result<(), TubeError> {
+        if dofs.len() != self.dof_count {
+            return Err(TubeError::Length {
+                expected: self.dof_count,
+                got: dofs.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The energy at `dofs`, split by term.
+    pub fn energy(&self, dofs: &[f64], state: &mut TubeState) -> Result<EnergyParts, TubeError> {
+        self.check(dofs)?;
+        let locals: Vec<Vec<f64>> = (0..self.walls.len())
+            .map(|i| self.wall_dofs(i, dofs))
+            .collect();
+        let mut parts = EnergyParts::default();
+        for (i, w) in self.walls.iter().enumerate() {
+            let e = compute_wall_energy(w, &locals[i], &mut state.eta[i])
+                .map_err(|source| TubeError::Wall { wall: i, source })?;
+            parts.intrawall_ev += state.scale[i] * e;
+        }
+        for (k, &(a, b)) in self.pairs.iter().enumerate() {
+            parts.vdw_ev += state.vdw[k]
+                .energy(&self.walls[a], &locals[a], &self.walls[b], &locals[b])
+                .map_err(|source| TubeError::Vdw { a, b, source })?;
+        }
+        Ok(parts)
+    }
+
+    /// The energy at `dofs`, split by term; `grad` is OVERWRITTEN with the total gradient.
+    pub fn energy_gradient(
+        &self,
+        dofs: &[f64],
+        state: &mut TubeState,
+        grad: &mut [f64],
+    ) -> Result<EnergyParts, TubeError> {
+        self.check(dofs)?;
+        if grad.len() != self.dof_count {
+            return Err(TubeError::Length {
+                expected: self.dof_count,
+                got: grad.len(),
+            });
+        }
+        let locals: Vec<Vec<f64>> = (0..self.walls.len())
+            .map(|i| self.wall_dofs(i, dofs))
+            .collect();
+        let mut wall_grads: Vec<Vec<f64>> = locals.iter().map(|x| vec![0.0; x.len()]).collect();
+        let mut parts = EnergyParts::default();
+        for (i, w) in self.walls.iter().enumerate() {
+            let mut g = vec![0.0; locals[i].len()];
+            let e = compute_wall_energy_gradient_into(w, &locals[i], &mut state.eta[i], &mut g)
+                .map_err(|source| TubeError::Wall { wall: i, source })?;
+            let s = state.scale[i];
+            parts.intrawall_ev += s * e;
+            for (a, b) in wall_grads[i].iter_mut().zip(&g) {
+                *a += s * b;
+            }
+        }
+        for (k, &(a, b)) in self.pairs.iter().enumerate() {
+            let (ga, gb) = pair_mut(&mut wall_grads, a, b);
+            parts.vdw_ev += state.vdw[k]
+                .energy_gradient_into(
+                    &self.walls[a],
+                    &locals[a],
+                    &self.walls[b],
+                    &locals[b],
+                    ga,
+                    gb,
+                )
+                .map_err(|source| TubeError::Vdw { a, b, source })?;
+        }
+        grad.fill(0.0);
+        for (i, g) in wall_grads.iter().enumerate() {
+            self.add_wall_gradient(i, g, grad);
+        }
+        Ok(parts)
+    }
+
+    /// Mean distance of each wall's quadrature points from the z axis through the wall's
+    /// point centroid (A).
+    pub fn mean_radii(&self, dofs: &[f64]) -> Result<Vec<f64>, TubeError> {
+        (0..self.walls.len())
+            .map(|i| {
+                let x = self.walls[i]
+                    .positions(&self.wall_dofs(i, dofs))
+                    .map_err(|source| TubeError::Wall { wall: i, source })?;
+                let c = x.iter().fold(Vec3::zeros(), |a, p| a + p) / x.len() as f64;
+                Ok(x.iter()
+                    .map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt())
+                    .sum::<f64>()
+                    / x.len() as f64)
+            })
+            .collect()
+    }
+}
+
+fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
+    assert!(a < b);
+    let (lo, hi) = v.split_at_mut(b);
+    (&mut lo[a], &mut hi[0])
+}
+
+/// The mutable companion of a [`Tube`]: per-wall shift warm starts, the vdW pair lists, and
+/// per-wall energy scale factors (1 unless a wall is weakened, e.g. by sp2 vacancies).
+#[derive(Debug, Clone)]
+pub struct TubeState {
+    pub eta: Vec<Vec<Vec2>>,
+    pub vdw: Vec<VdwPair>,
+    pub scale: Vec<f64>,
+}
+
+impl TubeState {
+    /// Pair-list builds so far, summed over the wall pairs.
+    pub fn list_builds(&self) -> usize {
+        self.vdw.iter().map(VdwPair::builds).sum()
+    }
+    /// Pairs in the current lists.
+    pub fn list_pairs(&self) -> usize {
+        self.vdw.iter().map(VdwPair::pairs).sum()
+    }
+}
+
+/// A tube with its state as a minimiser [`super::relax::Objective`]; the split of the last
+/// evaluated energy is kept.
+pub struct TubeObjective<'a> {
+    pub tube: &'a Tube,
+    pub state: TubeState,
+    pub last: EnergyParts,
+    pub evaluations: usize,
+}
+
+impl<'a> TubeObjective<'a> {
+    pub fn new(tube: &'a Tube, state: TubeState) -> Self {
+        Self {
+            tube,
+            state,
+            last: EnergyParts::default(),
+            evaluations: 0,
+        }
+    }
+}
+
+impl super::relax::Objective for TubeObjective<'_> {
+    type Error = TubeError;
+    fn dof_count(&self) -> usize {
+        self.tube.dof_count()
+    }
+    fn energy_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, TubeError> {
+        self.last = self.tube.energy_gradient(x, &mut self.state, grad)?;
+        self.evaluations += 1;
+        Ok(self.last.total())
+    }
+}
