@@ -4,6 +4,7 @@ and the axial box length, against the ideal rolled sheet of bond length a0."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -45,8 +46,12 @@ def build_tube(n: int, m: int, a0: float) -> tuple[np.ndarray, int, float]:
     return atoms.get_positions(), n_periods, length
 
 
-def relax_tube(ctx: Context, cutoff: str, n: int, m: int, a0: float, e_sheet: float) -> tuple[dict, object]:
-    d = ctx.run_dir(cutoff, "tubes")
+def relax_tube(
+    ctx: Context, cutoff: str, n: int, m: int, a0: float, e_sheet: float, subdir: str = "tubes",
+) -> tuple[dict, object, Path]:
+    """The `tubes` protocol for one (n, m) tube in `<workdir>/<cutoff>/<subdir>`: (record,
+    deck result, dump of the relaxed configuration)."""
+    d = ctx.run_dir(cutoff, subdir)
     pos, n_periods, length = build_tube(n, m, a0)
     r_ideal = ideal_radius(n, m, a0)
     r_built, sd_built, _ = radius_stats(pos)
@@ -96,7 +101,7 @@ def relax_tube(ctx: Context, cutoff: str, n: int, m: int, a0: float, e_sheet: fl
             "pe_atom_spread_ev": v["pe_atom_max_ev"] - v["pe_atom_min_ev"],
         },
     }
-    return rec, res
+    return rec, res, d / f"{tag}.dump"
 
 
 def _tube_bonds(xyz: np.ndarray, lz: float, rmax: float = 1.9) -> np.ndarray:
@@ -112,7 +117,7 @@ def tubes_fixture(ctx: Context, cutoff: str) -> dict:
     a0, e_sheet = ref.sheet.a0, ref.energy_per_atom_ev
     tubes, results = [], [ref.relax]
     for n, m in TUBES:
-        rec, res = relax_tube(ctx, cutoff, n, m, a0, e_sheet)
+        rec, res, _ = relax_tube(ctx, cutoff, n, m, a0, e_sheet)
         tubes.append(rec)
         results.append(res)
         log(f"  ({n},{m}) {rec['n_atoms']} atoms: R {rec['radius_a']:.6f} A "
