@@ -23,7 +23,9 @@ from .fixtures_common import Context, git_revision, log, write_json_atomic
 from .lammps import lammps_info
 from .potential import CUTOFFS
 
-FIXTURES = ("sheet", "strains", "moduli", "tubes", "tension")
+FIXTURES = ("sheet", "strains", "moduli", "tubes", "tension", "tube_strain")
+#: Fixtures made for one cutoff only (the others are made for every cutoff asked for).
+ONLY_CUTOFFS = {"tube_strain": ("mtb-g2",)}
 
 
 def _csv(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -63,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     argv = sys.argv[1:] if argv is None else argv
     command = "python -m cntqc_calib.fixtures " + " ".join(shlex.quote(a) for a in argv)
-    from . import fixtures_sheet, fixtures_tension, fixtures_tubes
+    from . import fixtures_sheet, fixtures_tension, fixtures_tube_strain, fixtures_tubes
 
     generators = {
         "sheet": fixtures_sheet.sheet_fixture,
@@ -71,10 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         "moduli": fixtures_sheet.moduli_fixture,
         "tubes": fixtures_tubes.tubes_fixture,
         "tension": fixtures_tension.tension_fixture,
+        "tube_strain": fixtures_tube_strain.tube_strain_fixture,
     }
     names = {
         "sheet": "sheet_relaxed", "strains": "sheet_strains", "moduli": "moduli",
-        "tubes": "tubes", "tension": "tension",
+        "tubes": "tubes", "tension": "tension", "tube_strain": "tube_strain",
     }
     t_start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="cntqc-fixtures-") as tmp:
@@ -83,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"LAMMPS {ctx.lmp_info.version} ({ctx.lmp_info.executable}); work in {ctx.workdir}")
         for cutoff in args.cutoff:
             for fixture in FIXTURES:
-                if fixture not in args.only:
+                if fixture not in args.only or cutoff not in ONLY_CUTOFFS.get(fixture, (cutoff,)):
                     continue
                 t0 = time.monotonic()
                 log(f"{fixture} [{cutoff}] ...")
