@@ -16,5 +16,6 @@ pub mod math;
 #[cfg(feature = "tables")]
 pub mod output;
 pub mod potential;
+pub mod scene;
 pub mod shell;
 pub mod units;

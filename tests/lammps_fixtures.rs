@@ -212,3 +212,47 @@ fn uniaxial_tension_matches_lammps_along_the_path_and_at_the_peak() {
         }
     }
 }
+
+/// Axially strained periodic tubes (`tube_strain_mtb-g2.json`): the exact homogeneous tube
+/// at the same axial stretch (radius and shift relaxed) reproduces LAMMPS's strain energy at
+/// every strain, including the curvature stiffening of small tubes over 2 pi R Y_s t
+/// (+12 % for (5,5), +32 % for (10,0)) and the sheet's own stiffening in compression.
+#[test]
+fn axially_strained_tubes_match_lammps() {
+    use cntqc::material::tube::axially_stretched_tube;
+    let f = fixture("tube_strain", Cutoff::MtbG2);
+    let r = rebo(Cutoff::MtbG2);
+    let sheet = Sheet::new(r.clone()).unwrap();
+    let tubes = f["tubes"].as_array().expect("tubes");
+    assert!(tubes.len() >= 4);
+    let mut worst = 0.0f64;
+    for t in tubes {
+        let (n, m) = (num(t, "n") as u32, num(t, "m") as u32);
+        let chir = Chirality::new(n, m);
+        let relaxed = relax_tube(&r, sheet.a0(), chir).unwrap();
+        let e0 = num(t, "energy_per_atom_ev");
+        for s in t["states"].as_array().expect("states") {
+            let eps = num(s, "strain");
+            let mine =
+                axially_stretched_tube(&r, sheet.a0(), chir, relaxed.axial_stretch * (1.0 + eps))
+                    .unwrap();
+            let de_mine = mine.energy_per_atom_ev - relaxed.energy_per_atom_ev;
+            let de_lmp = num(s, "energy_per_atom_ev") - e0;
+            let rel = (de_mine / de_lmp - 1.0).abs();
+            // Energy differences down to 1e-7 eV/atom; both sides are good to ~1e-13.
+            assert!(
+                rel < 1e-5,
+                "({n},{m}) strain {eps}: {de_mine:e} vs {de_lmp:e} eV/atom"
+            );
+            assert!(
+                (mine.radius_a - num(s, "radius_a")).abs() < 1e-6,
+                "({n},{m}) strain {eps}: radius"
+            );
+            worst = worst.max(rel);
+        }
+    }
+    eprintln!(
+        "{} strained tubes: max relative strain-energy difference {worst:.1e}",
+        tubes.len()
+    );
+}

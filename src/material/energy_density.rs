@@ -81,8 +81,15 @@ pub type Tangent = SMatrix<f64, 6, 6>;
 /// neighbour's two other neighbours (positions relative to the base atom).
 pub type Neighbourhood<S> = ([GVec3<S>; 3], [[GVec3<S>; 2]; 3]);
 
-/// Newton tolerance on |dW/deta| (eV/A^3); W changes by O(residual^2) below it.
+/// Default Newton tolerance on |dW/deta| (eV/A^3); W changes by O(residual^2) below it, S and
+/// M by O(residual).
 pub const SHIFT_TOL: f64 = 1e-11;
+/// The looser tolerance the shell solver uses ([`EnergyDensity::with_shift_tolerance`]): W
+/// errs by ~1e-19 eV/A^2 and S, M by ~1e-9 relative, far below the solver's gradient
+/// tolerance, and it saves one chord step at most points after each load increment (about
+/// 30 % of the intra-wall time). The material's own tests keep [`SHIFT_TOL`]: moduli by
+/// stress differences at strain steps of 1e-5 need it.
+pub const SHELL_SHIFT_TOL: f64 = 1e-9;
 const MAX_NEWTON: usize = 50;
 
 /// The energy density of one wall: REBO-II on a graphene lattice of given orientation.
@@ -93,9 +100,20 @@ pub struct EnergyDensity {
     /// Bond vectors A_m and second-neighbour vectors A_m - A_n (n in others(m)).
     bonds: [Vec2; 3],
     second: [[Vec2; 2]; 3],
+    shift_tol: f64,
 }
 
 impl EnergyDensity {
+    /// The same density with Newton tolerance `tol` on |dW/deta| (eV/A^3).
+    pub fn with_shift_tolerance(mut self, tol: f64) -> Self {
+        self.shift_tol = tol;
+        self
+    }
+
+    pub fn shift_tolerance(&self) -> f64 {
+        self.shift_tol
+    }
+
     pub fn new(rebo: Rebo, lattice: ReferenceLattice) -> Self {
         let bonds = lattice.bonds;
         let second = std::array::from_fn(|m| {
@@ -103,6 +121,7 @@ impl EnergyDensity {
             [bonds[m] - bonds[a], bonds[m] - bonds[b]]
         });
         Self {
+            shift_tol: SHIFT_TOL,
             rebo,
             lattice,
             bonds,
@@ -269,7 +288,7 @@ impl EnergyDensity {
                     eta: [eta.x, eta.y],
                 });
             }
-            if residual < SHIFT_TOL {
+            if residual < self.shift_tol {
                 return Ok((eta, step));
             }
             // Newton step; if the shift Hessian is not positive definite, a gradient step.
@@ -322,7 +341,7 @@ impl EnergyDensity {
         eta_guess: &mut Vec2,
     ) -> Result<Evaluation, MaterialError> {
         let mut e = self.evaluate_at_shift(c, k, *eta_guess)?;
-        if e.w_eta.norm() < SHIFT_TOL {
+        if e.w_eta.norm() < self.shift_tol {
             return Ok(e);
         }
         if let Some(h_inv) = self.shift_hessian_fd(c, k, &e)?.and_then(|h| {
@@ -338,7 +357,7 @@ impl EnergyDensity {
                     break;
                 }
                 e = next;
-                if e.w_eta.norm() < SHIFT_TOL {
+                if e.w_eta.norm() < self.shift_tol {
                     e.newton_steps = step;
                     *eta_guess = e.eta;
                     return Ok(e);

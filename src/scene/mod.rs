@@ -1,0 +1,614 @@
+//! Scene files: what a run of the shell solver is (walls, length, mesh, quadrature, vdW,
+//! boundary conditions, loading, imperfection, solver settings, output), as JSON.
+//!
+//! Loading checks the schema (unknown fields are errors; every error names the file and the
+//! field path, e.g. `loading.max_strain`) and then the physics (positive lengths, strains
+//! below 50 %, ...). Units: A, eV, dimensionless strain, as everywhere inside cntqc.
+//!
+//! ```json
+//! { "name": "dwcnt_compression",
+//!   "walls": [[5, 5], [10, 10]],
+//!   "length_a": 60.0,
+//!   "mesh": { "span_a": 2.5, "quadrature": [2, 2] },
+//!   "vdw": { "pairs": "adjacent", "quadrature": [3, 3] },
+//!   "boundary": { "clamped_rows": 2 },
+//!   "loading": { "kind": "compression", "max_strain": 0.08, "steps": 32 } }
+//! ```
+
+pub mod run;
+
+use std::path::{Path, PathBuf};
+
+use crate::lattice::{Chirality, ReferenceLattice};
+use crate::material::energy_density::SHELL_SHIFT_TOL;
+use crate::material::EnergyDensity;
+use crate::potential::{Cutoff, Rebo};
+use crate::shell::vdw::{
+    LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
+};
+use crate::shell::{AxialEnds, RelaxOptions, Tube, VdwSettings, Wall, WallMesh, WallPairs};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("cannot read scene {path}: {cause}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        cause: std::io::Error,
+    },
+    #[error("scene {path}: field `{field}`: {message}")]
+    Schema {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
+    #[error("scene {path}: field `{field}` = {value}: {message}")]
+    Value {
+        path: PathBuf,
+        field: String,
+        value: String,
+        message: String,
+    },
+    #[error("scene {path}: building the model failed: {message}")]
+    Build { path: PathBuf, message: String },
+}
+
+/// Which REBO-II cutoff the walls use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CutoffChoice {
+    MtbG2,
+    Stock,
+}
+
+impl From<CutoffChoice> for Cutoff {
+    fn from(c: CutoffChoice) -> Self {
+        match c {
+            CutoffChoice::MtbG2 => Cutoff::MtbG2,
+            CutoffChoice::Stock => Cutoff::Stock,
+        }
+    }
+}
+
+fn default_cutoff() -> CutoffChoice {
+    CutoffChoice::MtbG2
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PotentialSpec {
+    #[serde(default = "default_cutoff")]
+    pub cutoff: CutoffChoice,
+}
+
+impl Default for PotentialSpec {
+    fn default() -> Self {
+        Self {
+            cutoff: default_cutoff(),
+        }
+    }
+}
+
+fn default_span() -> f64 {
+    2.5
+}
+fn default_min_columns() -> usize {
+    8
+}
+fn default_quadrature() -> [usize; 2] {
+    [2, 2]
+}
+
+/// The discretisation. Columns around wall i: `columns[i]` if given, else
+/// max(min_columns, round(circumference / span_a)); axial spans: `axial_spans` if given,
+/// else max(1, round(length / span_a)).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSpec {
+    #[serde(default = "default_span")]
+    pub span_a: f64,
+    #[serde(default = "default_min_columns")]
+    pub min_columns: usize,
+    #[serde(default)]
+    pub columns: Option<Vec<usize>>,
+    #[serde(default)]
+    pub axial_spans: Option<usize>,
+    /// Intra-wall Gauss points per span, [around, along].
+    #[serde(default = "default_quadrature")]
+    pub quadrature: [usize; 2],
+}
+
+impl Default for MeshSpec {
+    fn default() -> Self {
+        Self {
+            span_a: default_span(),
+            min_columns: default_min_columns(),
+            columns: None,
+            axial_spans: None,
+            quadrature: default_quadrature(),
+        }
+    }
+}
+
+fn default_pairs() -> WallPairs {
+    WallPairs::Adjacent
+}
+fn default_c6() -> f64 {
+    GIRIFALCO_C6
+}
+fn default_c12() -> f64 {
+    GIRIFALCO_C12
+}
+fn default_r_on() -> f64 {
+    DEFAULT_R_ON
+}
+fn default_r_cut() -> f64 {
+    DEFAULT_R_CUT
+}
+fn default_skin() -> f64 {
+    DEFAULT_SKIN
+}
+fn default_vdw_quadrature() -> [usize; 2] {
+    [3, 3]
+}
+
+/// Inter-wall Lennard-Jones (PHYSICS.md section 2: Girifalco C6 = eta = 15.2 eV A^6,
+/// C12 = 24.1e3 eV A^12). `eta_ev_a6`, if given, replaces both through the PHYSICS.md form
+/// (C6 = eta, C12 = eta (2.7 * 1.42)^6 / 2).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VdwSpec {
+    #[serde(default = "default_pairs")]
+    pub pairs: WallPairs,
+    #[serde(default)]
+    pub eta_ev_a6: Option<f64>,
+    #[serde(default = "default_c6")]
+    pub c6_ev_a6: f64,
+    #[serde(default = "default_c12")]
+    pub c12_ev_a12: f64,
+    #[serde(default = "default_r_on")]
+    pub r_on_a: f64,
+    #[serde(default = "default_r_cut")]
+    pub r_cut_a: f64,
+    #[serde(default = "default_skin")]
+    pub skin_a: f64,
+    /// vdW Gauss points per span, [around, along].
+    #[serde(default = "default_vdw_quadrature")]
+    pub quadrature: [usize; 2],
+}
+
+impl Default for VdwSpec {
+    fn default() -> Self {
+        Self {
+            pairs: default_pairs(),
+            eta_ev_a6: None,
+            c6_ev_a6: default_c6(),
+            c12_ev_a12: default_c12(),
+            r_on_a: default_r_on(),
+            r_cut_a: default_r_cut(),
+            skin_a: default_skin(),
+            quadrature: default_vdw_quadrature(),
+        }
+    }
+}
+
+fn default_clamped_rows() -> usize {
+    2
+}
+
+/// Boundary conditions: the end rows of every wall held (2 rows = clamped edge).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundarySpec {
+    #[serde(default = "default_clamped_rows")]
+    pub clamped_rows: usize,
+}
+
+impl Default for BoundarySpec {
+    fn default() -> Self {
+        Self {
+            clamped_rows: default_clamped_rows(),
+        }
+    }
+}
+
+/// The load path.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LoadingSpec {
+    /// Axial compression to `max_strain` in `steps` equal strain steps.
+    Compression { max_strain: f64, steps: usize },
+}
+
+/// A seeded random radial displacement of every control point, applied after the free
+/// relaxation (breaks the symmetry of a perfect tube so that buckling can start).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImperfectionSpec {
+    pub amplitude_a: f64,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_tol() -> f64 {
+    1e-4
+}
+fn default_relax_tol() -> f64 {
+    1e-5
+}
+fn default_max_iter() -> u64 {
+    5000
+}
+fn default_memory() -> usize {
+    12
+}
+fn default_halvings() -> usize {
+    4
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSpec {
+    /// Convergence of each load step: RMS gradient over the free DOFs (eV/A).
+    #[serde(default = "default_tol")]
+    pub gradient_rms_tolerance_ev_per_a: f64,
+    /// Convergence of the initial free relaxation (eV/A).
+    #[serde(default = "default_relax_tol")]
+    pub relax_tolerance_ev_per_a: f64,
+    #[serde(default = "default_max_iter")]
+    pub max_iterations: u64,
+    #[serde(default = "default_memory")]
+    pub memory: usize,
+    #[serde(default = "default_halvings")]
+    pub max_halvings: usize,
+}
+
+impl Default for SolverSpec {
+    fn default() -> Self {
+        Self {
+            gradient_rms_tolerance_ev_per_a: default_tol(),
+            relax_tolerance_ev_per_a: default_relax_tol(),
+            max_iterations: default_max_iter(),
+            memory: default_memory(),
+            max_halvings: default_halvings(),
+        }
+    }
+}
+
+fn default_vtu_every() -> usize {
+    1
+}
+fn default_samples() -> usize {
+    2
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Write a VTU morphology every this many recorded steps (0 = none; the last step is
+    /// always written when > 0).
+    #[serde(default = "default_vtu_every")]
+    pub vtu_every: usize,
+    /// Surface samples per knot span in each direction in the VTU files.
+    #[serde(default = "default_samples")]
+    pub samples_per_span: usize,
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        Self {
+            vtu_every: default_vtu_every(),
+            samples_per_span: default_samples(),
+        }
+    }
+}
+
+/// A parsed and validated scene.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// (n, m) of each wall, innermost first.
+    pub walls: Vec<[u32; 2]>,
+    /// Reference (unrolled) length of the tube (A).
+    pub length_a: f64,
+    #[serde(default)]
+    pub potential: PotentialSpec,
+    #[serde(default)]
+    pub mesh: MeshSpec,
+    /// Inter-wall vdW; `null` switches it off. Default: on, adjacent pairs.
+    #[serde(default = "default_vdw_some")]
+    pub vdw: Option<VdwSpec>,
+    #[serde(default)]
+    pub boundary: BoundarySpec,
+    pub loading: LoadingSpec,
+    #[serde(default)]
+    pub imperfection: Option<ImperfectionSpec>,
+    #[serde(default)]
+    pub solver: SolverSpec,
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+fn default_vdw_some() -> Option<VdwSpec> {
+    Some(VdwSpec::default())
+}
+
+impl Scene {
+    /// Read, parse and validate a scene file.
+    pub fn load(path: &Path) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|cause| SceneError::Read {
+            path: path.to_owned(),
+            cause,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse and validate scene text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, SceneError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            SceneError::Schema {
+                path: path.to_owned(),
+                field: if field == "." {
+                    "(top level)".into()
+                } else {
+                    field
+                },
+                message: e.into_inner().to_string(),
+            }
+        })?;
+        scene.validate(path)?;
+        Ok(scene)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), SceneError> {
+        let bad = |field: &str, value: String, message: &str| {
+            Err(SceneError::Value {
+                path: path.to_owned(),
+                field: field.into(),
+                value,
+                message: message.into(),
+            })
+        };
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                bad(field, v.to_string(), "must be a positive finite number")
+            }
+        };
+        if self.name.trim().is_empty() {
+            return bad("name", "\"\"".into(), "give the scene a name");
+        }
+        if self.walls.is_empty() {
+            return bad("walls", "[]".into(), "list at least one wall as [n, m]");
+        }
+        let mut previous = 0.0;
+        for (i, [n, m]) in self.walls.iter().enumerate() {
+            if *n == 0 || m > n {
+                return bad(
+                    &format!("walls[{i}]"),
+                    format!("[{n}, {m}]"),
+                    "chiral indices need n >= m >= 0 and n > 0",
+                );
+            }
+            let r = ReferenceLattice::new(1.42, Chirality::new(*n, *m)).circumference();
+            if r <= previous {
+                return bad(
+                    &format!("walls[{i}]"),
+                    format!("[{n}, {m}]"),
+                    "walls must be listed innermost first with increasing radius",
+                );
+            }
+            previous = r;
+        }
+        positive("length_a", self.length_a)?;
+        positive("mesh.span_a", self.mesh.span_a)?;
+        if self.mesh.min_columns < 3 {
+            return bad(
+                "mesh.min_columns",
+                self.mesh.min_columns.to_string(),
+                "a closed wall needs at least 3 columns",
+            );
+        }
+        if let Some(c) = &self.mesh.columns {
+            if c.len() != self.walls.len() {
+                return bad(
+                    "mesh.columns",
+                    format!("{c:?}"),
+                    &format!("give one entry per wall ({})", self.walls.len()),
+                );
+            }
+            if let Some(i) = c.iter().position(|&c| c < 3) {
+                return bad(
+                    &format!("mesh.columns[{i}]"),
+                    c[i].to_string(),
+                    "a closed wall needs at least 3 columns",
+                );
+            }
+        }
+        let quadrature = |field: &str, q: [usize; 2]| {
+            if q.iter().all(|&q| (1..=4).contains(&q)) {
+                Ok(())
+            } else {
+                bad(
+                    field,
+                    format!("{q:?}"),
+                    "Gauss points per span must be 1 to 4",
+                )
+            }
+        };
+        quadrature("mesh.quadrature", self.mesh.quadrature)?;
+        if let Some(v) = &self.vdw {
+            quadrature("vdw.quadrature", v.quadrature)?;
+            if let Some(eta) = v.eta_ev_a6 {
+                positive("vdw.eta_ev_a6", eta)?;
+            }
+            positive("vdw.c6_ev_a6", v.c6_ev_a6)?;
+            positive("vdw.c12_ev_a12", v.c12_ev_a12)?;
+            positive("vdw.r_on_a", v.r_on_a)?;
+            positive("vdw.r_cut_a", v.r_cut_a)?;
+            positive("vdw.skin_a", v.skin_a)?;
+            if v.r_on_a >= v.r_cut_a {
+                return bad(
+                    "vdw.r_on_a",
+                    v.r_on_a.to_string(),
+                    &format!("the taper must start below r_cut_a = {}", v.r_cut_a),
+                );
+            }
+        }
+        match &self.loading {
+            LoadingSpec::Compression { max_strain, steps } => {
+                if !(max_strain.is_finite() && *max_strain > 0.0 && *max_strain < 0.5) {
+                    return bad(
+                        "loading.max_strain",
+                        max_strain.to_string(),
+                        "compressive strain must lie in (0, 0.5)",
+                    );
+                }
+                if *steps == 0 {
+                    return bad("loading.steps", "0".into(), "at least one load step");
+                }
+            }
+        }
+        if self.boundary.clamped_rows == 0 {
+            return bad(
+                "boundary.clamped_rows",
+                "0".into(),
+                "hold at least one row at each end",
+            );
+        }
+        if let Some(imp) = &self.imperfection {
+            if !(imp.amplitude_a.is_finite() && imp.amplitude_a >= 0.0) {
+                return bad(
+                    "imperfection.amplitude_a",
+                    imp.amplitude_a.to_string(),
+                    "must be a non-negative finite length (A)",
+                );
+            }
+        }
+        positive(
+            "solver.gradient_rms_tolerance_ev_per_a",
+            self.solver.gradient_rms_tolerance_ev_per_a,
+        )?;
+        positive(
+            "solver.relax_tolerance_ev_per_a",
+            self.solver.relax_tolerance_ev_per_a,
+        )?;
+        if self.solver.memory == 0 {
+            return bad(
+                "solver.memory",
+                "0".into(),
+                "L-BFGS needs a history of at least 1",
+            );
+        }
+        if self.solver.max_iterations == 0 {
+            return bad(
+                "solver.max_iterations",
+                "0".into(),
+                "allow at least one iteration",
+            );
+        }
+        if self.output.samples_per_span == 0 {
+            return bad(
+                "output.samples_per_span",
+                "0".into(),
+                "at least one sample per span",
+            );
+        }
+        Ok(())
+    }
+
+    /// The Lennard-Jones law of the scene, if vdW is on.
+    pub fn lennard_jones(&self) -> Option<Result<LennardJones, crate::shell::VdwError>> {
+        self.vdw.as_ref().map(|v| match v.eta_ev_a6 {
+            Some(eta) => LennardJones::from_eta(eta, v.r_on_a, v.r_cut_a),
+            None => LennardJones::new(v.c6_ev_a6, v.c12_ev_a12, v.r_on_a, v.r_cut_a),
+        })
+    }
+
+    /// The target strains of the load path.
+    pub fn strains(&self) -> Vec<f64> {
+        match self.loading {
+            LoadingSpec::Compression { max_strain, steps } => (1..=steps)
+                .map(|i| max_strain * i as f64 / steps as f64)
+                .collect(),
+        }
+    }
+
+    /// Columns around and axial spans of wall `i` for a sheet of bond length `a0`.
+    pub fn mesh_of(&self, i: usize, a0: f64) -> WallMesh {
+        let [n, m] = self.walls[i];
+        let circumference = ReferenceLattice::new(a0, Chirality::new(n, m)).circumference();
+        let columns = match &self.mesh.columns {
+            Some(c) => c[i],
+            None => {
+                ((circumference / self.mesh.span_a).round() as usize).max(self.mesh.min_columns)
+            }
+        };
+        let axial_spans = self
+            .mesh
+            .axial_spans
+            .unwrap_or_else(|| ((self.length_a / self.mesh.span_a).round() as usize).max(1));
+        WallMesh {
+            columns,
+            axial_spans,
+            ends: AxialEnds::Open,
+            length_a: self.length_a,
+            quadrature: self.mesh.quadrature,
+        }
+    }
+
+    pub fn relax_options(&self) -> RelaxOptions {
+        RelaxOptions {
+            max_iterations: self.solver.max_iterations,
+            gradient_rms_tolerance_ev_per_a: self.solver.relax_tolerance_ev_per_a,
+            memory: self.solver.memory,
+            ..RelaxOptions::default()
+        }
+    }
+
+    pub fn step_options(&self) -> crate::shell::loading::StepOptions {
+        crate::shell::loading::StepOptions {
+            relax: RelaxOptions {
+                gradient_rms_tolerance_ev_per_a: self.solver.gradient_rms_tolerance_ev_per_a,
+                ..self.relax_options()
+            },
+            max_halvings: self.solver.max_halvings,
+        }
+    }
+
+    /// Build the tube: walls of the relaxed-sheet lattice `a0`, mesh and vdW as specified.
+    pub fn build(&self, rebo: &Rebo, a0: f64, path: &Path) -> Result<Tube, SceneError> {
+        let build_err = |message: String| SceneError::Build {
+            path: path.to_owned(),
+            message,
+        };
+        let walls = (0..self.walls.len())
+            .map(|i| {
+                let [n, m] = self.walls[i];
+                let ed = EnergyDensity::new(
+                    rebo.clone(),
+                    ReferenceLattice::new(a0, Chirality::new(n, m)),
+                )
+                .with_shift_tolerance(SHELL_SHIFT_TOL);
+                Wall::new(ed, self.mesh_of(i, a0))
+                    .map_err(|e| build_err(format!("wall {i} ({n},{m}): {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let vdw = match (&self.vdw, self.lennard_jones()) {
+            (Some(v), Some(law)) => Some(VdwSettings {
+                law: law.map_err(|e| build_err(format!("vdw: {e}")))?,
+                pairs: v.pairs.clone(),
+                quadrature: v.quadrature,
+                skin_a: v.skin_a,
+            }),
+            _ => None,
+        };
+        Tube::new(walls, vdw).map_err(|e| build_err(e.to_string()))
+    }
+}
