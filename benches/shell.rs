@@ -9,8 +9,8 @@
 //! Run with `make bench` (or `cargo bench --no-default-features --bench shell`).
 
 use cntqc::lattice::{Chirality, ReferenceLattice};
+use cntqc::material::ShiftGuess;
 use cntqc::material::{sheet::relaxed_bond_length, EnergyDensity};
-use cntqc::math::Vec2;
 use cntqc::potential::{default_rebo_path, Cutoff, Rebo};
 use cntqc::shell::{
     compute_wall_energy, compute_wall_energy_gradient_into, AxialEnds, Wall, WallMesh,
@@ -40,7 +40,7 @@ fn wall(columns: usize, spans: usize, order: usize) -> Wall {
 }
 
 /// A slightly perturbed tube with relaxed warm-start shifts.
-fn state(w: &Wall) -> (Vec<f64>, Vec<Vec2>) {
+fn state(w: &Wall) -> (Vec<f64>, Vec<ShiftGuess>) {
     let r0 = w.density().lattice.circumference() / (2.0 * std::f64::consts::PI);
     let mut x = w.cylinder(r0, 1.0);
     for (i, v) in x.iter_mut().enumerate() {

@@ -9,7 +9,8 @@ use cntqc::lattice::{Chirality, ReferenceLattice};
 use cntqc::material::sheet::relaxed_bond_length;
 use cntqc::material::tube::relax_tube;
 use cntqc::material::EnergyDensity;
-use cntqc::math::{Vec2, Vec3};
+use cntqc::material::ShiftGuess;
+use cntqc::math::Vec3;
 use cntqc::potential::{Cutoff, Rebo};
 use cntqc::shell::wall::NODES;
 use cntqc::shell::{
@@ -116,7 +117,7 @@ fn element_gradient_matches_central_differences() {
     for e in [0, 13, w.elements().len() - 1] {
         let xe = w.gather(e, &x);
         let q = w.points_per_element();
-        let mut eta = vec![Vec2::zeros(); q];
+        let mut eta = vec![ShiftGuess::default(); q];
         let mut g = [Vec3::zeros(); NODES];
         compute_element_energy_gradient_into(&w, e, &xe, &mut eta, &mut g).unwrap();
         let mut fd = vec![0.0; 3 * NODES];

@@ -55,6 +55,22 @@ pub struct Evaluation {
     pub newton_steps: usize,
 }
 
+/// The warm start of the inner shift at one material point, kept between evaluations: the
+/// last relaxed shift and the inverse shift Hessian its chord iteration used. Reusing the
+/// Hessian skips its two finite-difference evaluations after small changes of (C, K); a
+/// stale one that no longer contracts is replaced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShiftGuess {
+    pub eta: Vec2,
+    h_inv: Option<nalgebra::Matrix2<f64>>,
+}
+
+impl ShiftGuess {
+    pub fn new(eta: Vec2) -> Self {
+        Self { eta, h_inv: None }
+    }
+}
+
 impl Evaluation {
     /// dW with respect to the eight variables (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1,
     /// eta_2), each off-diagonal component a single variable standing for both entries.
@@ -340,32 +356,70 @@ impl EnergyDensity {
         k: Sym2,
         eta_guess: &mut Vec2,
     ) -> Result<Evaluation, MaterialError> {
-        let mut e = self.evaluate_at_shift(c, k, *eta_guess)?;
+        let mut guess = ShiftGuess::new(*eta_guess);
+        let e = self.evaluate_warm(c, k, &mut guess)?;
+        *eta_guess = guess.eta;
+        Ok(e)
+    }
+
+    /// [`EnergyDensity::evaluate`] with a warm start that also carries the chord Hessian.
+    pub fn evaluate_warm(
+        &self,
+        c: Sym2,
+        k: Sym2,
+        guess: &mut ShiftGuess,
+    ) -> Result<Evaluation, MaterialError> {
+        let mut e = self.evaluate_at_shift(c, k, guess.eta)?;
         if e.w_eta.norm() < self.shift_tol {
             return Ok(e);
         }
-        if let Some(h_inv) = self.shift_hessian_fd(c, k, &e)?.and_then(|h| {
-            (h[(0, 0)] > 0.0 && h.determinant() > 0.0)
-                .then(|| h.try_inverse())
-                .flatten()
-        }) {
-            for step in 1..=12 {
+        let mut steps = 0;
+        // First the cached Hessian (if any), then a fresh one if the cached one stalls.
+        for fresh in [false, true] {
+            let h_inv = match (fresh, guess.h_inv) {
+                (false, Some(h)) => h,
+                (false, None) => continue,
+                (true, _) => {
+                    let Some(h) = self.shift_hessian_fd(c, k, &e)?.and_then(|h| {
+                        (h[(0, 0)] > 0.0 && h.determinant() > 0.0)
+                            .then(|| h.try_inverse())
+                            .flatten()
+                    }) else {
+                        break;
+                    };
+                    guess.h_inv = Some(h);
+                    h
+                }
+            };
+            let mut h_inv = h_inv;
+            for _ in 0..12 {
                 let previous = e.w_eta.norm();
-                let eta = e.eta - h_inv * e.w_eta;
-                let next = self.evaluate_at_shift(c, k, eta)?;
+                let step = -(h_inv * e.w_eta);
+                let next = self.evaluate_at_shift(c, k, e.eta + step)?;
                 if next.w_eta.norm() >= 0.5 * previous {
                     break;
                 }
+                // "Good" Broyden update of the inverse Hessian from this step: superlinear
+                // convergence without new Hessians, and a better cached start next time.
+                let y = next.w_eta - e.w_eta;
+                let hy = h_inv * y;
+                let denom = step.dot(&hy);
+                if denom.abs() > f64::MIN_POSITIVE {
+                    h_inv += (step - hy) * (step.transpose() * h_inv) / denom;
+                }
                 e = next;
+                steps += 1;
                 if e.w_eta.norm() < self.shift_tol {
-                    e.newton_steps = step;
-                    *eta_guess = e.eta;
+                    e.newton_steps = steps;
+                    guess.eta = e.eta;
+                    guess.h_inv = Some(h_inv);
                     return Ok(e);
                 }
             }
         }
         let (eta, steps) = self.relax_shift(c, k, e.eta)?;
-        *eta_guess = eta;
+        guess.eta = eta;
+        guess.h_inv = None;
         let mut e = self.evaluate_at_shift(c, k, eta)?;
         e.newton_steps = steps;
         Ok(e)

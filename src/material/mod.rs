@@ -6,4 +6,4 @@ pub mod sheet;
 pub mod tension;
 pub mod tube;
 
-pub use energy_density::{EnergyDensity, Evaluation, MaterialError};
+pub use energy_density::{EnergyDensity, Evaluation, MaterialError, ShiftGuess};

@@ -18,7 +18,7 @@ use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 
 use super::wall::{compute_wall_energy_gradient_into, ShellError, Wall};
-use crate::math::Vec2;
+use crate::material::ShiftGuess;
 
 /// A discrete energy over a DOF vector: what the minimiser needs. Implementors own their
 /// warm-start state (sublattice shifts, pair lists), hence `&mut self`.
@@ -32,7 +32,7 @@ pub trait Objective {
 /// One wall on its own, with its shift buffer.
 pub struct WallObjective<'a> {
     pub wall: &'a Wall,
-    pub eta: Vec<Vec2>,
+    pub eta: Vec<ShiftGuess>,
 }
 
 impl Objective for WallObjective<'_> {
@@ -228,7 +228,7 @@ fn norm(v: &[f64]) -> f64 {
 pub fn relax_wall(
     wall: &Wall,
     dofs: &mut [f64],
-    eta: &mut Vec<Vec2>,
+    eta: &mut Vec<ShiftGuess>,
     fixed: Option<&[bool]>,
     options: &RelaxOptions,
 ) -> Result<RelaxReport, RelaxError> {

@@ -12,7 +12,8 @@ use super::vdw::{LennardJones, VdwError, VdwPair};
 use super::wall::{
     compute_wall_energy, compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall,
 };
-use crate::math::{Vec2, Vec3};
+use crate::material::ShiftGuess;
+use crate::math::Vec3;
 
 /// Which wall pairs interact through vdW.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -348,7 +349,7 @@ fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
 /// per-wall energy scale factors (1 unless a wall is weakened, e.g. by sp2 vacancies).
 #[derive(Debug, Clone)]
 pub struct TubeState {
-    pub eta: Vec<Vec<Vec2>>,
+    pub eta: Vec<Vec<ShiftGuess>>,
     pub vdw: Vec<VdwPair>,
     pub scale: Vec<f64>,
 }

@@ -27,8 +27,8 @@ use rayon::prelude::*;
 
 use super::bspline::{BasisError, CubicBasis, SpanBasis};
 use super::quadrature::{gauss_legendre, QuadratureError};
-use crate::material::{EnergyDensity, MaterialError};
-use crate::math::{Sym2, Vec2, Vec3};
+use crate::material::{EnergyDensity, MaterialError, ShiftGuess};
+use crate::math::{Sym2, Vec3};
 
 /// Control points per element (knot span): 4 x 4.
 pub const NODES: usize = 16;
@@ -270,8 +270,8 @@ impl Wall {
         self.reference_area() / self.density.lattice.area_per_atom()
     }
     /// Warm-start shifts, one per quadrature point.
-    pub fn initial_shifts(&self) -> Vec<Vec2> {
-        vec![Vec2::zeros(); self.points.len()]
+    pub fn initial_shifts(&self) -> Vec<ShiftGuess> {
+        vec![ShiftGuess::default(); self.points.len()]
     }
 
     /// DOFs of a surface near the cylinder of radius `radius` about the z axis, axially
@@ -312,7 +312,7 @@ impl Wall {
         Ok(())
     }
 
-    fn check_shifts(&self, eta: &[Vec2]) -> Result<(), ShellError> {
+    fn check_shifts(&self, eta: &[ShiftGuess]) -> Result<(), ShellError> {
         if eta.len() != self.points.len() {
             return Err(ShellError::Length {
                 what: "the shift buffer",
@@ -540,10 +540,10 @@ fn evaluate_point(
     e: usize,
     q: usize,
     geo: &PointKinematics,
-    eta: &mut Vec2,
+    eta: &mut ShiftGuess,
 ) -> Result<crate::material::Evaluation, ShellError> {
     wall.density
-        .evaluate(geo.c, geo.k, eta)
+        .evaluate_warm(geo.c, geo.k, eta)
         .map_err(|source| ShellError::Material {
             element: e,
             point: q,
@@ -557,7 +557,7 @@ pub fn compute_element_energy(
     wall: &Wall,
     e: usize,
     xe: &[Vec3; NODES],
-    eta: &mut [Vec2],
+    eta: &mut [ShiftGuess],
 ) -> Result<f64, ShellError> {
     let mut energy = 0.0;
     for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
@@ -576,7 +576,7 @@ pub fn compute_element_energy_gradient_into(
     wall: &Wall,
     e: usize,
     xe: &[Vec3; NODES],
-    eta: &mut [Vec2],
+    eta: &mut [ShiftGuess],
     grad: &mut [Vec3; NODES],
 ) -> Result<f64, ShellError> {
     let mut energy = 0.0;
@@ -610,7 +610,11 @@ pub fn compute_element_energy_gradient_into(
 
 /// Wall energy (eV) at `dofs`; `eta` (one shift per quadrature point, see
 /// [`Wall::initial_shifts`]) is the warm start and is updated.
-pub fn compute_wall_energy(wall: &Wall, dofs: &[f64], eta: &mut [Vec2]) -> Result<f64, ShellError> {
+pub fn compute_wall_energy(
+    wall: &Wall,
+    dofs: &[f64],
+    eta: &mut [ShiftGuess],
+) -> Result<f64, ShellError> {
     wall.check_dofs(dofs)?;
     wall.check_shifts(eta)?;
     let energies: Vec<f64> = eta
@@ -630,7 +634,7 @@ pub fn compute_wall_energy(wall: &Wall, dofs: &[f64], eta: &mut [Vec2]) -> Resul
 pub fn compute_wall_energy_gradient_into(
     wall: &Wall,
     dofs: &[f64],
-    eta: &mut [Vec2],
+    eta: &mut [ShiftGuess],
     grad: &mut [f64],
 ) -> Result<f64, ShellError> {
     wall.check_dofs(dofs)?;
