@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 mod fit;
 mod material;
+mod run;
 mod table;
 
 #[derive(Parser)]
@@ -26,6 +27,8 @@ enum Command {
     Fit(fit::Args),
     /// Print the calibrated bridge parameters in the paper's units beside Table 1.
     Table(table::Args),
+    /// Run a scene (shell solver): steps.csv/.parquet/.png, provenance, VTU morphologies.
+    Run(run::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -40,6 +43,7 @@ pub fn main() -> ExitCode {
         Command::Material(a) => material::run(a),
         Command::Fit(a) => fit::run(a),
         Command::Table(a) => table::run(a),
+        Command::Run(a) => run::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

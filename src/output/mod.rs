@@ -9,8 +9,11 @@ pub mod csv;
 pub mod json;
 pub mod md;
 pub mod plots;
+pub mod run_plot;
+pub mod steps;
 pub mod table;
 pub mod tex;
+pub mod vtu;
 
 use std::path::PathBuf;
 
@@ -46,4 +49,14 @@ pub enum OutputError {
     },
     #[error("the bundled font assets/fonts/DejaVuSans.ttf could not be loaded")]
     Font,
+    #[error("{}: cannot write ({cause}). Fix: choose a writable --out directory", path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        cause: std::io::Error,
+    },
+    #[error("{}: cannot draw ({message})", path.display())]
+    Draw { path: PathBuf, message: String },
+    #[error("morphology output: {0}")]
+    Morphology(String),
 }

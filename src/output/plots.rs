@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// Register the bundled font with plotters (idempotent).
 pub fn register_font() -> Result<(), OutputError> {
@@ -49,10 +49,10 @@ pub fn write_all(dir: &Path, fits: &[BridgeFit]) -> Result<Vec<PathBuf>, OutputE
     Ok(written)
 }
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
-type DrawResult = Result<(), Box<dyn std::error::Error>>;
+pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+pub(crate) type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
-fn draw(path: &Path, f: impl FnOnce(&Area) -> DrawResult) -> Result<(), OutputError> {
+pub(crate) fn draw(path: &Path, f: impl FnOnce(&Area) -> DrawResult) -> Result<(), OutputError> {
     let fail = |e: Box<dyn std::error::Error>| OutputError::Plot {
         path: path.to_owned(),
         message: e.to_string(),
@@ -64,7 +64,7 @@ fn draw(path: &Path, f: impl FnOnce(&Area) -> DrawResult) -> Result<(), OutputEr
 }
 
 /// Padded range over the values (never empty).
-fn range(values: impl IntoIterator<Item = f64>) -> std::ops::Range<f64> {
+pub(crate) fn range(values: impl IntoIterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .into_iter()
         .filter(|v| v.is_finite())
@@ -116,15 +116,15 @@ fn groups(record: &Record, selection: &Selection, value: impl Fn(usize) -> f64) 
     g
 }
 
-const GREY: RGBColor = RGBColor(150, 150, 150);
-const ORANGE: RGBColor = RGBColor(230, 120, 0);
-const GREEN: RGBColor = RGBColor(0, 140, 60);
+pub(crate) const GREY: RGBColor = RGBColor(150, 150, 150);
+pub(crate) const ORANGE: RGBColor = RGBColor(230, 120, 0);
+pub(crate) const GREEN: RGBColor = RGBColor(0, 140, 60);
 
-type Chart<'a, 'b> =
+pub(crate) type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// The legend box, upper left, as every panel has it.
-fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
+pub(crate) fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
@@ -136,7 +136,7 @@ fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
 }
 
 /// Grid and axis labels of a panel.
-fn draw_axes(chart: &mut Chart, x_desc: &str, y_desc: &str) -> DrawResult {
+pub(crate) fn draw_axes(chart: &mut Chart, x_desc: &str, y_desc: &str) -> DrawResult {
     chart
         .configure_mesh()
         .x_desc(x_desc)
@@ -174,7 +174,7 @@ fn draw_points(chart: &mut Chart, g: &Groups) -> DrawResult {
     Ok(())
 }
 
-fn vertical(
+pub(crate) fn vertical(
     chart: &mut Chart,
     x: f64,
     y: &std::ops::Range<f64>,

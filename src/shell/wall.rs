@@ -388,6 +388,47 @@ impl Wall {
     }
 }
 
+impl Wall {
+    /// Surface points on a regular parameter grid for visualisation: `per_span` samples per
+    /// knot span in both directions; around the circumference periodic (no repeated
+    /// column), along the axis including both edges of an open wall. Returns the points
+    /// (column-fastest) and the grid size [around, along].
+    pub fn surface_grid(
+        &self,
+        dofs: &[f64],
+        per_span: usize,
+    ) -> Result<(Vec<Vec3>, [usize; 2]), ShellError> {
+        self.check_dofs(dofs)?;
+        let per = per_span.max(1);
+        let na = self.mesh.columns * per;
+        let spans = self.mesh.axial_spans;
+        let nb = match self.mesh.ends {
+            AxialEnds::Open => spans * per + 1,
+            AxialEnds::Periodic => spans * per,
+        };
+        let t = self.period(dofs).unwrap_or_else(Vec3::zeros);
+        let n1 = self.mesh.columns;
+        let mut out = Vec::with_capacity(na * nb);
+        for jb in 0..nb {
+            let b2 = self.bases[1].eval(jb as f64 / per as f64);
+            for ia in 0..na {
+                let b1 = self.bases[0].eval(ia as f64 / per as f64);
+                let mut x = Vec3::zeros();
+                for b in 0..4 {
+                    for a in 0..4 {
+                        let i = 3 * (b2.index[b] * n1 + b1.index[a]);
+                        let p =
+                            Vec3::new(dofs[i], dofs[i + 1], dofs[i + 2]) + t * b2.wrap[b] as f64;
+                        x += p * (b1.value[a] * b2.value[b]);
+                    }
+                }
+                out.push(x);
+            }
+        }
+        Ok((out, [na, nb]))
+    }
+}
+
 /// A second set of surface sample points on a wall, for terms integrated with their own
 /// quadrature (the vdW double integral): per point the 16 basis values and the Gauss weight
 /// times the span area, element-major, `points_per_element` consecutive points per element.

@@ -1,0 +1,70 @@
+//! The load-step table of a run (`steps.csv`, `steps.parquet`): one row per recorded
+//! equilibrium. Units are in the column names (eV, eV/A, s) except `load` (the scene's load
+//! measure: axial strain for compression) and `reaction` (the axial force on the moving
+//! grip, eV/A, positive in compression), whose names the issue fixes; `reaction_nn` repeats
+//! it in nN, the only conversion, made here at export.
+
+use std::path::Path;
+
+use polars::prelude::*;
+
+use super::OutputError;
+use crate::shell::loading::StepRecord;
+use crate::units::NN_PER_EV_PER_A;
+
+/// The records as a DataFrame (energies relative to the relaxed unloaded state).
+pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
+    let col_f = |name: &str, f: &dyn Fn(&StepRecord) -> f64| {
+        Column::new(name.into(), records.iter().map(f).collect::<Vec<f64>>())
+    };
+    let col_u = |name: &str, f: &dyn Fn(&StepRecord) -> u64| {
+        Column::new(name.into(), records.iter().map(f).collect::<Vec<u64>>())
+    };
+    let df = DataFrame::new(
+        records.len(),
+        vec![
+            col_u("step", &|r| r.step as u64),
+            col_u("target_step", &|r| r.target_step as u64),
+            col_f("load", &|r| r.load),
+            col_f("energy_ev", &|r| r.energy.total()),
+            col_f("energy_intrawall_ev", &|r| r.energy.intrawall_ev),
+            col_f("energy_vdw_ev", &|r| r.energy.vdw_ev),
+            col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
+            col_f("reaction", &|r| r.reaction_ev_per_a),
+            col_f("reaction_nn", &|r| r.reaction_ev_per_a * NN_PER_EV_PER_A),
+            col_u("iterations", &|r| r.iterations),
+            col_u("evaluations", &|r| r.evaluations as u64),
+            col_u("restarts", &|r| r.restarts as u64),
+            Column::new(
+                "converged".into(),
+                records.iter().map(|r| r.converged).collect::<Vec<bool>>(),
+            ),
+            Column::new(
+                "termination".into(),
+                records
+                    .iter()
+                    .map(|r| format!("{:?}", r.termination))
+                    .collect::<Vec<String>>(),
+            ),
+            col_f("gradient_rms_ev_per_a", &|r| r.gradient_rms_ev_per_a),
+            col_u("halvings", &|r| r.halvings as u64),
+            col_f("wall_time_s", &|r| r.wall_time_s),
+        ],
+    )?;
+    Ok(df)
+}
+
+/// Write `steps.csv` and `steps.parquet` into `dir`.
+pub fn write(dir: &Path, records: &[StepRecord]) -> Result<(), OutputError> {
+    let mut df = frame(records)?;
+    let open = |name: &str| {
+        let path = dir.join(name);
+        std::fs::File::create(&path).map_err(|cause| OutputError::Write { path, cause })
+    };
+    CsvWriter::new(open("steps.csv")?)
+        .include_header(true)
+        .with_float_precision(Some(10))
+        .finish(&mut df)?;
+    ParquetWriter::new(open("steps.parquet")?).finish(&mut df)?;
+    Ok(())
+}
