@@ -78,9 +78,12 @@ class Context:
         return d
 
     def provenance(
-        self, cutoff: str, decks: list[str], results: list[DeckResult], fmax_reached: float
+        self, cutoff: str, decks: list[str], results: list[DeckResult], fmax_reached: float,
+        *, pair_style: str = "rebo", minimiser: dict | None = None,
     ) -> dict:
-        """`fmax_reached`: the largest final force component (eV/A) over the fixture's records."""
+        """`fmax_reached`: the largest final force component (eV/A) over the fixture's records.
+        `results`: anything with the `minimisations` of its LAMMPS log. `minimiser`: entries
+        that replace the shared settings (style, tolerances) in the record."""
         pot = self.potential(cutoff)
         mins = [m for r in results for m in r.minimisations]
         criteria: dict[str, int] = {}
@@ -92,7 +95,7 @@ class Context:
         return {
             "lammps_version": self.lmp_info.version,
             "lammps_executable": str(self.lmp_info.executable),
-            "pair_style": "rebo",
+            "pair_style": pair_style,
             "cutoff": cutoff,
             "potential_file": pot.path.name,
             "potential_sha256": pot.sha256,
@@ -113,6 +116,7 @@ class Context:
                 "stopping_criteria": criteria,
                 "max_iterations_in_one_call": max((m["iterations"] for m in mins), default=0),
                 "fmax_reached_ev_per_a": fmax_reached,
+                **(minimiser or {}),
             },
         }
 

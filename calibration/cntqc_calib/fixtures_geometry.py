@@ -209,17 +209,23 @@ def radius_stats(positions: np.ndarray) -> tuple[float, float, np.ndarray]:
 
 def write_lammps_data(
     path: Path, positions: np.ndarray, box: tuple[float, float, float, float, float, float],
-    comment: str, xy: float = 0.0,
+    comment: str, xy: float = 0.0, types: np.ndarray | None = None,
 ) -> None:
-    """A LAMMPS `atom_style atomic` data file, one type (C), triclinic box (xz = yz = 0).
+    """A LAMMPS `atom_style atomic` data file of carbon, triclinic box (xz = yz = 0).
 
-    box = (xlo, xhi, ylo, yhi, zlo, zhi)."""
+    box = (xlo, xhi, ylo, yhi, zlo, zhi). `types`: one LAMMPS atom type (1, 2, ...) per atom,
+    e.g. one per wall; default all 1."""
     xlo, xhi, ylo, yhi, zlo, zhi = box
+    types = np.ones(len(positions), dtype=int) if types is None else np.asarray(types, dtype=int)
+    if len(types) != len(positions) or types.min() < 1:
+        raise ValueError(f"need one atom type >= 1 per atom: {len(types)} types for "
+                         f"{len(positions)} atoms, smallest {types.min()}")
+    n_types = int(types.max())
     lines = [
         comment.replace("\n", " "),
         "",
         f"{len(positions)} atoms",
-        "1 atom types",
+        f"{n_types} atom types",
         "",
         f"{xlo:.17g} {xhi:.17g} xlo xhi",
         f"{ylo:.17g} {yhi:.17g} ylo yhi",
@@ -228,12 +234,13 @@ def write_lammps_data(
         "",
         "Masses",
         "",
-        f"1 {CARBON_MASS}",
+        *(f"{t} {CARBON_MASS}" for t in range(1, n_types + 1)),
         "",
         "Atoms # atomic",
         "",
     ]
-    lines += [f"{i + 1} 1 {p[0]:.17g} {p[1]:.17g} {p[2]:.17g}" for i, p in enumerate(positions)]
+    lines += [f"{i + 1} {t} {p[0]:.17g} {p[1]:.17g} {p[2]:.17g}"
+              for i, (t, p) in enumerate(zip(types, positions))]
     Path(path).write_text("\n".join(lines) + "\n")
 
 
@@ -271,3 +278,24 @@ def dump_configuration(path: Path) -> tuple[np.ndarray, np.ndarray]:
     c = d["columns"]
     xyz = np.c_[c["x"] - d["origin"][0], c["y"] - d["origin"][1], c["z"]]
     return xyz, np.array([[d["lx"], 0.0], [d["xy"], d["ly"]]])
+
+
+def read_dump_series(path: Path) -> list[dict[str, np.ndarray]]:
+    """Every frame of a multi-frame `write_dump ... custom id ... modify append yes` file, each
+    as {column: values sorted by id}; a truncated last frame raises ValueError."""
+    lines = Path(path).read_text().splitlines()
+    frames, k = [], 0
+    while k < len(lines):
+        if not lines[k].startswith("ITEM: TIMESTEP"):
+            k += 1
+            continue
+        n = int(lines[k + 3])
+        cols = lines[k + 8].split()[2:]
+        body = lines[k + 9 : k + 9 + n]
+        if len(body) != n:
+            raise ValueError(f"{path}: frame {len(frames)} is truncated ({len(body)} of {n} atoms)")
+        data = np.array([l.split() for l in body], dtype=float)
+        data = data[np.argsort(data[:, cols.index("id")])]
+        frames.append({c: data[:, i] for i, c in enumerate(cols)})
+        k += 9 + n
+    return frames

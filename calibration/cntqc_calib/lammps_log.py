@@ -79,18 +79,22 @@ def parse_line(text: str, line_no: int = 0) -> Line | None:
     return Line(tag, fields, line_no)
 
 
-def parse_log(path: Path, display: str | None = None) -> LogResult:
+RUNNER_RERUN = "python -m cntqc_calib run --force"
+
+
+def parse_log(path: Path, display: str | None = None, rerun: str = RUNNER_RERUN) -> LogResult:
     """Parse a finished cntqc LAMMPS log.
 
     Raises LammpsErrorInLog if LAMMPS reported an `ERROR`, TruncatedLog if the final
     `CNTQC_DONE` line is missing (the run was killed or is still going). `display` is the name
-    used for the file in messages (default: the path as given).
+    used for the file in messages (default: the path as given); `rerun` is the command the
+    messages suggest for running the job again.
     """
     path = Path(path)
     name = display or str(path)
     if not path.is_file():
         raise TruncatedLog(f"{name} does not exist: LAMMPS did not start or wrote no log. "
-                           "Fix: run the job again (`python -m cntqc_calib run --force`).")
+                           f"Fix: run the job again (`{rerun}`).")
     text = path.read_text(errors="replace").splitlines()
     result = LogResult(path)
     for k, raw in enumerate(text, start=1):
@@ -109,6 +113,6 @@ def parse_log(path: Path, display: str | None = None) -> LogResult:
         last_line = len(text)
         raise TruncatedLog(
             f"{name} ends at line {last_line} without the final `{DONE_TAG}` line: the LAMMPS "
-            "run was interrupted (killed, out of time or memory). Fix: run again with "
-            "`python -m cntqc_calib run --force`.")
+            f"run was interrupted (killed, out of time or memory). Fix: run again with "
+            f"`{rerun}`.")
     return result
