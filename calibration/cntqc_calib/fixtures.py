@@ -1,6 +1,8 @@
 """LAMMPS reference fixtures of the constitutive core (REBO-II by the exponential Cauchy-Born
 rule): relaxed flat sheet, homogeneous finite strains, small-strain moduli, relaxed periodic
-(n, m) tubes and uniaxial tension to failure, for the MTB-G2 and the stock C-C cutoff.
+(n, m) tubes and uniaxial tension to failure, for the MTB-G2 and the stock C-C cutoff; and of
+the shell solver, MTB-G2 only: the relaxed periodic DWCNT with the inter-wall LJ and the axial
+compression of an open-ended SWCNT.
 
     python -m cntqc_calib.fixtures --out tests/fixtures/lammps [--only sheet,strains,...]
                                    [--cutoff mtb-g2,stock] [--workdir DIR]
@@ -23,7 +25,9 @@ from .fixtures_common import Context, git_revision, log, write_json_atomic
 from .lammps import lammps_info
 from .potential import CUTOFFS
 
-FIXTURES = ("sheet", "strains", "moduli", "tubes", "tension")
+FIXTURES = ("sheet", "strains", "moduli", "tubes", "tension", "dwcnt_vdw", "swcnt_compression")
+#: Fixtures generated for some cutoffs only (the others: every cutoff asked for).
+ONLY_CUTOFFS = {"dwcnt_vdw": ("mtb-g2",), "swcnt_compression": ("mtb-g2",)}
 
 
 def _csv(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -63,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     argv = sys.argv[1:] if argv is None else argv
     command = "python -m cntqc_calib.fixtures " + " ".join(shlex.quote(a) for a in argv)
-    from . import fixtures_sheet, fixtures_tension, fixtures_tubes
+    from . import (fixtures_compression, fixtures_multiwall, fixtures_sheet, fixtures_tension,
+                   fixtures_tubes)
 
     generators = {
         "sheet": fixtures_sheet.sheet_fixture,
@@ -71,10 +76,13 @@ def main(argv: list[str] | None = None) -> int:
         "moduli": fixtures_sheet.moduli_fixture,
         "tubes": fixtures_tubes.tubes_fixture,
         "tension": fixtures_tension.tension_fixture,
+        "dwcnt_vdw": fixtures_multiwall.dwcnt_vdw_fixture,
+        "swcnt_compression": fixtures_compression.swcnt_compression_fixture,
     }
     names = {
         "sheet": "sheet_relaxed", "strains": "sheet_strains", "moduli": "moduli",
-        "tubes": "tubes", "tension": "tension",
+        "tubes": "tubes", "tension": "tension", "dwcnt_vdw": "dwcnt_vdw",
+        "swcnt_compression": "swcnt_compression",
     }
     t_start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="cntqc-fixtures-") as tmp:
@@ -84,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
         for cutoff in args.cutoff:
             for fixture in FIXTURES:
                 if fixture not in args.only:
+                    continue
+                if cutoff not in ONLY_CUTOFFS.get(fixture, (cutoff,)):
+                    log(f"{fixture} [{cutoff}] skipped: generated for "
+                        f"{', '.join(ONLY_CUTOFFS[fixture])} only")
                     continue
                 t0 = time.monotonic()
                 log(f"{fixture} [{cutoff}] ...")
