@@ -212,6 +212,60 @@ def test_truncated_log_names_the_file(ctx, tiny_compression, tmp_path):
         read_dump_series(tmp_path / "d")
 
 
+# ---- the committed fixtures
+
+
+def test_committed_dwcnt_vdw():
+    d = load("dwcnt_vdw_mtb-g2.json")
+    _check_dwcnt(d)
+    assert d["periods"] == 24 and d["atoms"] == 1440
+    assert d["residual"]["fmax_ev_per_a"] < 1e-9
+    assert abs(d["residual"]["axial_force_ev_per_a"]) < 1e-6
+    # the (5,5) and (10,10) walls are near their ideal radii, 3.39 A apart
+    inner, outer = d["walls"]
+    assert inner["radius_a"] == pytest.approx(3.43, abs=0.01)
+    assert outer["radius_a"] == pytest.approx(6.80, abs=0.01)
+    # the gap is below the LJ equilibrium: the LJ pushes the walls apart
+    assert d["spacing_a"] > d["isolated"]["spacing_a"]
+    assert inner["radius_a"] < d["isolated"]["walls"][0]["radius_a"]
+    assert outer["radius_a"] > d["isolated"]["walls"][1]["radius_a"]
+    # isolated walls are perfect cylinders; LJ corrugation leaves a small spread
+    assert max(w["radius_std_a"] for w in d["isolated"]["walls"]) < 1e-8
+    # binding per outer-wall atom of order the graphite interlayer energy (tens of meV)
+    assert -0.04 < d["vdw_energy_ev"] / outer["atoms"] < -0.01
+
+
+def test_committed_swcnt_compression():
+    d = load("swcnt_compression_mtb-g2.json")
+    _check_compression(d)
+    assert d["atoms"] == 480 and d["periods"] == 24
+    assert 57.0 < d["relaxed_length_a"] < 59.5
+    steps = d["steps"]
+    strains = [s["strain"] for s in steps]
+    assert strains[-1] >= 0.12 - 1e-12
+    b = d["buckling_strain"]
+    assert b is not None and strains[-1] >= b + 0.02
+    k = strains.index(b)
+    assert steps[k + 1]["force_top_ev_per_a"] < 0.95 * steps[k]["force_top_ev_per_a"]
+    pre = steps[: k + 1]
+    assert all(s["converged"] and s["bonds_formed"] == 0 for s in pre)
+    forces = [s["force_top_ev_per_a"] for s in pre]
+    assert forces == sorted(forces), "the force rises up to buckling"
+    # the force is dE/dDelta: trapezoid rule against the energy, before buckling
+    assert d["energy_force_mismatch_rel"] < 5e-3
+    # compression stiffness of the order of 2 pi R Y_s t (327 eV/A for R = 3.43 A)
+    assert 300 < d["stiffness_ev_per_a"] < 500
+    assert any(e["strain"] == strains[k + 1] for e in d["energy_drops"])
+    p = d["perturbed"]
+    assert p["departure_strain"] is not None and p["departure_strain"] <= b
+    assert p["buckling_strain"] <= b
+    # identical paths while the straight tube is stable
+    for s, q in zip(steps, p["steps"]):
+        if s["strain"] >= p["departure_strain"]:
+            break
+        assert q["energy_ev"] == pytest.approx(s["energy_ev"], abs=1e-6)
+
+
 # ---- the decks
 
 
