@@ -23,6 +23,7 @@ use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::energy_density::SHELL_SHIFT_TOL;
 use crate::material::EnergyDensity;
 use crate::potential::{Cutoff, Rebo};
+use crate::shell::loading::{Imperfection, ImperfectionShape};
 use crate::shell::vdw::{
     LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
 };
@@ -220,14 +221,30 @@ pub enum LoadingSpec {
     Compression { max_strain: f64, steps: usize },
 }
 
-/// A seeded random radial displacement of every control point, applied after the free
-/// relaxation (breaks the symmetry of a perfect tube so that buckling can start).
+fn default_shape() -> ImperfectionShape {
+    ImperfectionShape::Random
+}
+
+/// A seeded imperfection added to the start of every load step (see
+/// [`crate::shell::loading::Imperfection`]): `random` radial noise or the `euler` mode.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImperfectionSpec {
     pub amplitude_a: f64,
+    #[serde(default = "default_shape")]
+    pub shape: ImperfectionShape,
     #[serde(default)]
     pub seed: u64,
+}
+
+impl ImperfectionSpec {
+    pub fn imperfection(&self) -> Imperfection {
+        Imperfection {
+            amplitude_a: self.amplitude_a,
+            shape: self.shape,
+            seed: self.seed,
+        }
+    }
 }
 
 fn default_tol() -> f64 {

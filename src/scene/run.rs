@@ -11,9 +11,7 @@ use crate::material::sheet::{relaxed_bond_length, Sheet};
 use crate::material::tube::{axially_stretched_tube, relax_tube};
 use crate::material::MaterialError;
 use crate::potential::Rebo;
-use crate::shell::loading::{
-    compress, relax_free, seed_imperfection, CompressionRun, LoadError, StepRecord,
-};
+use crate::shell::loading::{compress, relax_free, CompressionRun, LoadError, StepRecord};
 use crate::shell::{RelaxReport, Tube};
 use crate::units::N_PER_M_PER_EV_PER_A2;
 
@@ -66,6 +64,9 @@ pub struct Summary {
     /// dF/d(strain) at zero strain from a quadratic fit of the reaction over strains <= 1 %
     /// (eV/A); `None` with fewer than two such steps.
     pub initial_stiffness_ev_per_a: Option<f64>,
+    /// The same with the strain of the middle half ([`StepRecord::mid_strain`]): the
+    /// stiffness of the tube itself, without the end zones.
+    pub mid_stiffness_ev_per_a: Option<f64>,
     /// Sum over the walls of the exact tube stiffness (eV/A).
     pub exact_stiffness_ev_per_a: f64,
     /// 2 pi Y_s t sum R_i (PHYSICS.md section 7) (eV/A).
@@ -132,12 +133,17 @@ pub fn wall_references(
     Ok((yt, refs))
 }
 
-/// dF/d(strain) at 0 by least squares F = k e + b e^2 over the states with 0 < e <= e_max.
-pub fn initial_stiffness(records: &[StepRecord], e_max: f64) -> Option<f64> {
+/// dF/d(strain) at 0 by least squares F = k e + b e^2 over the states with
+/// 0 < load <= e_max, the strain e taken from `strain` (the load, or the mid-section strain).
+pub fn initial_stiffness(
+    records: &[StepRecord],
+    e_max: f64,
+    strain: fn(&StepRecord) -> f64,
+) -> Option<f64> {
     let pts: Vec<(f64, f64)> = records
         .iter()
         .filter(|r| r.load > 0.0 && r.load <= e_max * (1.0 + 1e-12) && r.converged)
-        .map(|r| (r.load, r.reaction_ev_per_a))
+        .map(|r| (strain(r), r.reaction_ev_per_a))
         .collect();
     match pts.len() {
         0 => None,
@@ -210,9 +216,7 @@ pub fn run_scene(
     }
     let seconds_per_evaluation = t1.elapsed().as_secs_f64() / reps as f64;
     let relaxed_dofs = dofs.clone();
-    if let Some(imp) = &scene.imperfection {
-        seed_imperfection(&tube, &mut dofs, imp.amplitude_a, imp.seed);
-    }
+    let imperfection = scene.imperfection.as_ref().map(|i| i.imperfection());
     let strains = scene.strains();
     let targets = strains.len();
     let run = match &scene.loading {
@@ -223,6 +227,7 @@ pub fn run_scene(
             scene.boundary.clamped_rows,
             &strains,
             &scene.step_options(),
+            imperfection.as_ref(),
             &mut |record, dofs| {
                 observe(Progress::Step {
                     record,
@@ -240,7 +245,8 @@ pub fn run_scene(
         steps.iter().map(|r| r.wall_time_s).sum::<f64>() / steps.len() as f64
     };
     let summary = Summary {
-        initial_stiffness_ev_per_a: initial_stiffness(&run.records, 0.01),
+        initial_stiffness_ev_per_a: initial_stiffness(&run.records, 0.01, |r| r.load),
+        mid_stiffness_ev_per_a: initial_stiffness(&run.records, 0.01, |r| r.mid_strain),
         exact_stiffness_ev_per_a: walls.iter().map(|w| w.stiffness_ev_per_a).sum(),
         flat_formula_ev_per_a: walls.iter().map(|w| w.flat_formula_ev_per_a).sum(),
         buckling_strain: buckling_strain(&run.records),

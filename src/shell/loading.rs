@@ -69,6 +69,10 @@ pub struct StepRecord {
     pub energy: EnergyParts,
     /// Axial reaction on the moving grip (eV/A, positive in compression).
     pub reaction_ev_per_a: f64,
+    /// Compressive strain of the middle half of the tube (between the control rows at a
+    /// quarter and three quarters of the length, averaged over the walls): an extensometer
+    /// that the end zones (clamped rows, boundary layers) do not reach.
+    pub mid_strain: f64,
     pub iterations: u64,
     pub evaluations: usize,
     pub restarts: usize,
@@ -92,6 +96,10 @@ pub struct Compression {
     /// z of the bottom edge of wall 0 and the relaxed length L0 (A).
     z_bottom: f64,
     length: f64,
+    /// Global z DOF indices of the quarter and three-quarter rows of every wall, and their
+    /// mean distance at the relaxed state.
+    quarter_rows: [Vec<usize>; 2],
+    mid_length: f64,
 }
 
 impl Compression {
@@ -136,7 +144,23 @@ impl Compression {
         let z_bottom = mean_z(0);
         let length = mean_z(wall.rows() - 1) - z_bottom;
         let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
+        let quarter = |f: f64| -> Vec<usize> {
+            tube.walls()
+                .iter()
+                .enumerate()
+                .flat_map(|(w, wall)| {
+                    let j = ((wall.rows() - 1) as f64 * f).round() as usize;
+                    (0..wall.mesh().columns).map(move |i| tube.dof_index(w, i, j, 2))
+                })
+                .collect()
+        };
+        let quarter_rows = [quarter(0.25), quarter(0.75)];
+        let mean =
+            |idx: &[usize], x: &[f64]| idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64;
+        let mid_length = mean(&quarter_rows[1], dofs) - mean(&quarter_rows[0], dofs);
         Ok(Self {
+            quarter_rows,
+            mid_length,
             rows,
             fixed,
             top_z,
@@ -167,6 +191,12 @@ impl Compression {
         for (&i, &z) in self.top_z.iter().zip(&self.top_ref) {
             dofs[i] = z - to * self.length;
         }
+    }
+
+    /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]).
+    pub fn mid_strain(&self, dofs: &[f64]) -> f64 {
+        let mean = |idx: &[usize]| idx.iter().map(|&i| dofs[i]).sum::<f64>() / idx.len() as f64;
+        1.0 - (mean(&self.quarter_rows[1]) - mean(&self.quarter_rows[0])) / self.mid_length
     }
 
     /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
@@ -205,20 +235,63 @@ impl SplitMix {
     }
 }
 
-/// Seed an imperfection: move every control point radially (about the z axis) by
-/// amplitude * xi, xi uniform in [-1, 1) from `seed`. Deterministic for a given seed.
-pub fn seed_imperfection(tube: &Tube, dofs: &mut [f64], amplitude_a: f64, seed: u64) {
-    let mut rng = SplitMix::new(seed);
+/// The shape of a seeded imperfection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImperfectionShape {
+    /// Every control point moved radially by amplitude * xi, xi uniform in [-1, 1): seeds
+    /// every mode (shell buckling, rippling).
+    Random,
+    /// The first clamped-clamped Euler mode: every control point moved along x by
+    /// amplitude * (1 - cos(2 pi s)) / 2, s = row / (rows - 1): seeds global buckling.
+    Euler,
+}
+
+/// A seeded imperfection, added to the start of every load step's minimisation (after the
+/// predictor, free DOFs only). A stable equilibrium removes it again; past a bifurcation it
+/// lets the minimiser leave the unstable symmetric branch, which an exactly symmetric start
+/// would follow (the gradient along the unstable mode stays zero). `seed` + step index make
+/// the random pattern of each step; the same seed gives the same run.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Imperfection {
+    pub amplitude_a: f64,
+    pub shape: ImperfectionShape,
+    pub seed: u64,
+}
+
+/// Add `imp` to `dofs` (skipping `fixed` DOFs); `step` varies the random pattern.
+pub fn seed_imperfection(
+    tube: &Tube,
+    dofs: &mut [f64],
+    imp: &Imperfection,
+    fixed: Option<&[bool]>,
+    step: u64,
+) {
+    let mut rng = SplitMix::new(imp.seed.wrapping_mul(0x9E37_79B9).wrapping_add(step));
+    let free = |k: usize| fixed.is_none_or(|f| !f[k]);
     for (w, wall) in tube.walls().iter().enumerate() {
-        for j in 0..wall.rows() {
+        let rows = wall.rows();
+        for j in 0..rows {
             for i in 0..wall.mesh().columns {
                 let k = tube.dof_index(w, i, j, 0);
-                let (x, y) = (dofs[k], dofs[k + 1]);
-                let r = (x * x + y * y).sqrt();
-                if r > 0.0 {
-                    let a = amplitude_a * rng.next_symmetric();
-                    dofs[k] += a * x / r;
-                    dofs[k + 1] += a * y / r;
+                match imp.shape {
+                    ImperfectionShape::Random => {
+                        let (x, y) = (dofs[k], dofs[k + 1]);
+                        let r = (x * x + y * y).sqrt();
+                        let a = imp.amplitude_a * rng.next_symmetric();
+                        if r > 0.0 && free(k) && free(k + 1) {
+                            dofs[k] += a * x / r;
+                            dofs[k + 1] += a * y / r;
+                        }
+                    }
+                    ImperfectionShape::Euler => {
+                        let s = j as f64 / (rows - 1).max(1) as f64;
+                        if free(k) {
+                            dofs[k] += imp.amplitude_a
+                                * 0.5
+                                * (1.0 - (2.0 * std::f64::consts::PI * s).cos());
+                        }
+                    }
                 }
             }
         }
@@ -248,7 +321,8 @@ pub struct CompressionRun {
 }
 
 /// Compress `tube` from the relaxed state `dofs` through the target strains `strains`
-/// (increasing, > 0), clamping `rows` end rows. `observe` is called after every recorded
+/// (increasing, > 0), clamping `rows` end rows, with an optional seeded imperfection at
+/// every step. `observe` is called after every recorded
 /// state with the record and the DOFs (for morphology output and progress).
 pub fn compress(
     tube: &Tube,
@@ -257,6 +331,7 @@ pub fn compress(
     rows: usize,
     strains: &[f64],
     options: &StepOptions,
+    imperfection: Option<&Imperfection>,
     observe: &mut dyn FnMut(&StepRecord, &[f64]),
 ) -> Result<CompressionRun, LoadError> {
     let clamp = Compression::new(tube, &dofs, rows)?;
@@ -268,6 +343,7 @@ pub fn compress(
         load: 0.0,
         energy: EnergyParts::default(),
         reaction_ev_per_a: reaction0,
+        mid_strain: 0.0,
         iterations: 0,
         evaluations: 1,
         restarts: 0,
@@ -293,6 +369,15 @@ pub fn compress(
             let start = Instant::now();
             let mut trial = dofs.clone();
             clamp.predict(&mut trial, strain, next);
+            if let Some(imp) = imperfection {
+                seed_imperfection(
+                    tube,
+                    &mut trial,
+                    imp,
+                    Some(clamp.fixed()),
+                    (records.len() * 64 + halvings) as u64,
+                );
+            }
             let mut obj = TubeObjective::new(tube, state.clone());
             let outcome = minimize(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
             let mut trial_state = obj.state;
@@ -319,6 +404,7 @@ pub fn compress(
                 load: next,
                 energy: parts - reference,
                 reaction_ev_per_a: reaction,
+                mid_strain: clamp.mid_strain(&trial),
                 iterations: report.iterations,
                 evaluations: evaluations + 1,
                 restarts: report.restarts,

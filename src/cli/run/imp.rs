@@ -1,0 +1,319 @@
+//! The `tables` build of `cntqc run` (polars and plotters write the outputs).
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use cntqc::output::{run_plot, steps, vtu};
+use cntqc::potential::{default_rebo_path, Rebo};
+use cntqc::scene::run::{run_scene, Progress, SceneResult};
+use cntqc::scene::Scene;
+use serde_json::json;
+
+use super::Args;
+use sha2::{Digest, Sha256};
+
+fn sha256_file(path: &Path) -> anyhow::Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(format!("{:x}", Sha256::digest(&bytes)))
+}
+
+fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// One progress line per step (a bar on a terminal).
+struct ProgressBar {
+    tty: bool,
+    quiet: bool,
+    started: Instant,
+}
+
+impl ProgressBar {
+    fn line(&self, text: &str) {
+        if self.quiet {
+            return;
+        }
+        let mut err = std::io::stderr();
+        if self.tty {
+            let _ = write!(err, "\r\x1b[2K{text}");
+        } else {
+            let _ = writeln!(err, "{text}");
+        }
+        let _ = err.flush();
+    }
+    fn done(&self) {
+        if self.tty && !self.quiet {
+            eprintln!();
+        }
+    }
+}
+
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let scene = Scene::load(&args.scene)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&scene.name));
+    if out.exists() && !args.force {
+        bail!(
+            "output directory {} exists. Fix: pass --force to replace it, or another --out",
+            out.display()
+        );
+    }
+    let rebo_path = match &args.rebo_file {
+        Some(p) => p.clone(),
+        None => default_rebo_path().map_err(anyhow::Error::msg)?,
+    };
+    let rebo = Rebo::load(&rebo_path, scene.potential.cutoff.into())
+        .with_context(|| format!("loading {}", rebo_path.display()))?;
+    let partial = PathBuf::from(format!("{}.partial", out.display()));
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .with_context(|| format!("removing the stale {}", partial.display()))?;
+    }
+    let morph = partial.join("morphology");
+    std::fs::create_dir_all(&morph).with_context(|| format!("creating {}", morph.display()))?;
+
+    let bar = ProgressBar {
+        tty: std::io::stderr().is_terminal(),
+        quiet: args.quiet,
+        started: Instant::now(),
+    };
+    let every = scene.output.vtu_every;
+    let per_span = scene.output.samples_per_span;
+    let mut pvd: Vec<(f64, PathBuf)> = Vec::new();
+    let mut last: Option<(usize, f64, Vec<f64>)> = None;
+    let mut write_error: Option<anyhow::Error> = None;
+    let mut tube_ref: Option<cntqc::shell::Tube> = None;
+    let result = run_scene(&scene, &args.scene, &rebo, &mut |p| match p {
+        Progress::Built { tube } => {
+            tube_ref = Some(tube.clone());
+            bar.line(&format!(
+                "{}: {} walls, {} DOFs, {} intra-wall points; relaxing with free ends ...",
+                scene.name,
+                tube.walls().len(),
+                tube.dof_count(),
+                tube.walls().iter().map(|w| w.points().len()).sum::<usize>()
+            ));
+        }
+        Progress::Relaxed { report, seconds } => bar.line(&format!(
+            "relaxed: {} iterations, {:.1} s, {:?}",
+            report.iterations, seconds, report.termination
+        )),
+        Progress::Step {
+            record: r,
+            dofs,
+            targets,
+        } => {
+            let width = 30;
+            let done = r.target_step * width / targets.max(1);
+            bar.line(&format!(
+                "[{}{}] {}/{} load {:.5} E {:.4} eV F {:.3} eV/A {} it {:.1} s{}",
+                "#".repeat(done),
+                ".".repeat(width - done),
+                r.target_step,
+                targets,
+                r.load,
+                r.energy.total(),
+                r.reaction_ev_per_a,
+                r.iterations,
+                bar.started.elapsed().as_secs_f64(),
+                if r.converged { "" } else { " NOT CONVERGED" }
+            ));
+            if every > 0 && write_error.is_none() {
+                if r.step % every == 0 {
+                    if let Some(tube) = &tube_ref {
+                        let name = PathBuf::from(format!("morphology/step_{:04}.vtu", r.step));
+                        match vtu::Snapshot::of(tube, dofs, per_span)
+                            .and_then(|s| vtu::write_vtu(&partial.join(&name), &s))
+                        {
+                            Ok(()) => pvd.push((r.load, name)),
+                            Err(e) => write_error = Some(e.into()),
+                        }
+                    }
+                } else {
+                    last = Some((r.step, r.load, dofs.to_vec()));
+                }
+            }
+        }
+    });
+    bar.done();
+    let result = result?;
+    if let Some(e) = write_error {
+        return Err(e.context("writing morphology"));
+    }
+    // The last state always gets a snapshot.
+    if let (Some((step, load, dofs)), true) = (last, every > 0) {
+        if pvd.last().is_none_or(|(l, _)| *l != load) {
+            let name = PathBuf::from(format!("morphology/step_{step:04}.vtu"));
+            vtu::write_vtu(
+                &partial.join(&name),
+                &vtu::Snapshot::of(&result.tube, &dofs, per_span)?,
+            )?;
+            pvd.push((load, name));
+        }
+    }
+    if every > 0 {
+        vtu::write_pvd(&partial.join("morphology.pvd"), &pvd)?;
+    }
+    steps::write(&partial, &result.run.records)?;
+    run_plot::write(
+        &partial.join("steps.png"),
+        &format!("{}: energy and reaction", scene.name),
+        &result.run.records,
+        result.summary.buckling_strain,
+    )?;
+    let complete = result.run.stopped.is_none();
+    let provenance = provenance(&args, &scene, &rebo_path, &result, complete)?;
+    write_text(
+        &partial.join("provenance.json"),
+        &serde_json::to_string_pretty(&provenance)?,
+    )?;
+    write_text(&partial.join("summary.txt"), &summary(&scene, &result))?;
+    if out.exists() {
+        std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
+    }
+    std::fs::rename(&partial, &out)
+        .with_context(|| format!("renaming {} to {}", partial.display(), out.display()))?;
+    if !args.quiet {
+        eprint!("{}", summary(&scene, &result));
+        eprintln!("wrote {}", out.display());
+    }
+    if let Some(why) = &result.run.stopped {
+        bail!(
+            "the run stopped early: {why}. The states reached are in {} (marked incomplete). \
+             Fix: more load steps (loading.steps), more halvings (solver.max_halvings) or \
+             more iterations (solver.max_iterations)",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn provenance(
+    args: &Args,
+    scene: &Scene,
+    rebo_path: &Path,
+    result: &SceneResult,
+    complete: bool,
+) -> anyhow::Result<serde_json::Value> {
+    let tube = &result.tube;
+    let walls: Vec<_> = tube
+        .walls()
+        .iter()
+        .zip(&scene.walls)
+        .map(|(w, nm)| {
+            json!({
+                "chirality": nm,
+                "columns": w.mesh().columns,
+                "axial_spans": w.mesh().axial_spans,
+                "control_rows": w.rows(),
+                "intrawall_points": w.points().len(),
+                "reference_area_a2": w.reference_area(),
+                "atoms_represented": w.atoms(),
+            })
+        })
+        .collect();
+    let lj = scene.lennard_jones().transpose()?;
+    Ok(json!({
+        "schema": "cntqc.run.v1",
+        "complete": complete,
+        "stopped": result.run.stopped,
+        "cntqc_version": env!("CARGO_PKG_VERSION"),
+        "git_revision": git_revision(),
+        "created_unix_s": std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        "threads": rayon::current_num_threads(),
+        "command": std::env::args().collect::<Vec<_>>(),
+        "scene_file": args.scene.display().to_string(),
+        "scene_sha256": sha256_file(&args.scene)?,
+        "scene": scene,
+        "potential": {
+            "rebo_file": rebo_path.display().to_string(),
+            "rebo_sha256": sha256_file(rebo_path)?,
+            "cutoff": scene.potential.cutoff,
+            "relaxed_bond_length_a": result.a0,
+        },
+        "vdw": lj.map(|l| json!({
+            "c6_ev_a6": l.c6,
+            "c12_ev_a12": l.c12,
+            "eta_ev_a6": l.c6,
+            "r_on_a": l.r_on,
+            "r_cut_a": l.r_cut,
+            "pairs": tube.vdw_pairs(),
+            "note": "eta = C6 = 15.2 eV A^6 (Girifalco 2000); the seed paper's 1.52 is treated as a misprint (PHYSICS.md section 2)",
+        })),
+        "mesh": { "walls": walls, "dofs": tube.dof_count() },
+        "units": {
+            "length": "A", "energy": "eV", "load": "axial strain (compression positive)",
+            "reaction": "eV/A (axial force on the moving grip, positive in compression)",
+            "energies": "relative to the relaxed unloaded state",
+        },
+        "reference_energy_ev": result.run.reference,
+        "relaxation": result.relax,
+        "summary": result.summary,
+    }))
+}
+
+fn summary(scene: &Scene, r: &SceneResult) -> String {
+    let s = &r.summary;
+    let mut t = String::new();
+    if let Some(why) = &r.run.stopped {
+        t.push_str(&format!("INCOMPLETE: {why}\n"));
+    }
+    t.push_str(&format!(
+        "scene {}: walls {:?}, length {} A\n",
+        scene.name, scene.walls, scene.length_a
+    ));
+    t.push_str(&format!(
+        "mesh: {} DOFs, {} intra-wall points, {} vdW pairs in the lists at rest\n",
+        s.dofs, s.intrawall_points, s.vdw_pairs
+    ));
+    t.push_str(&format!(
+        "relaxed: mean radii {:?} A, grip-to-grip length {:.4} A ({} iterations, {:.2} s)\n",
+        s.relaxed_mean_radii_a
+            .iter()
+            .map(|r| (r * 1e4).round() / 1e4)
+            .collect::<Vec<_>>(),
+        s.relaxed_length_a,
+        s.relax_iterations,
+        s.relax_seconds
+    ));
+    if let Some(k) = s.initial_stiffness_ev_per_a {
+        t.push_str(&format!(
+            "pre-buckling stiffness dF/dstrain: {k:.1} eV/A; exact tubes sum {:.1} ({:+.2} %); 2 pi Y_s t sum R {:.1} ({:+.2} %)\n",
+            s.exact_stiffness_ev_per_a,
+            100.0 * (k / s.exact_stiffness_ev_per_a - 1.0),
+            s.flat_formula_ev_per_a,
+            100.0 * (k / s.flat_formula_ev_per_a - 1.0)
+        ));
+    }
+    match s.buckling_strain {
+        Some(b) => t.push_str(&format!(
+            "buckling: the reaction first drops after strain {b:.5}\n"
+        )),
+        None => t.push_str("buckling: no drop of the reaction within the load path\n"),
+    }
+    t.push_str(&format!(
+        "time: {:.1} s in all, {:.2} s per load step, {:.2} ms per energy-gradient evaluation (warm, at rest)\n",
+        s.total_seconds,
+        s.seconds_per_step,
+        1e3 * s.seconds_per_evaluation
+    ));
+    t
+}
