@@ -303,6 +303,13 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
             100.0 * (k / s.flat_formula_ev_per_a - 1.0)
         ));
     }
+    if let Some(km) = s.mid_stiffness_ev_per_a {
+        t.push_str(&format!(
+            "middle-half stiffness (strain between the quarter rows): {km:.1} eV/A; exact tubes {:+.2} %; 2 pi Y_s t sum R {:+.2} %\n",
+            100.0 * (km / s.exact_stiffness_ev_per_a - 1.0),
+            100.0 * (km / s.flat_formula_ev_per_a - 1.0)
+        ));
+    }
     match s.buckling_strain {
         Some(b) => t.push_str(&format!(
             "buckling: the reaction first drops after strain {b:.5}\n"

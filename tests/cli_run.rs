@@ -1,0 +1,175 @@
+//! `cntqc run` end to end on a tiny DWCNT scene: the output files and their contents, the
+//! staging directory, and the errors for a bad scene and an existing output directory.
+#![cfg(feature = "tables")]
+
+mod common;
+
+use common::TempDir;
+use serde_json::Value;
+use std::process::{Command, Output};
+
+fn cntqc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cntqc"))
+        .args(args)
+        .output()
+        .expect("the cntqc binary runs")
+}
+
+const TINY: &str = r#"{
+  "name": "tiny_dwcnt",
+  "walls": [[5, 5], [10, 10]],
+  "length_a": 20.0,
+  "mesh": { "span_a": 3.0 },
+  "vdw": { "quadrature": [2, 2] },
+  "loading": { "kind": "compression", "max_strain": 0.006, "steps": 3 },
+  "imperfection": { "amplitude_a": 0.001, "seed": 3 },
+  "output": { "vtu_every": 2, "samples_per_span": 1 }
+}"#;
+
+#[test]
+fn run_writes_tables_plot_provenance_and_morphologies() {
+    let dir = TempDir::new("cli-run");
+    let scene = dir.path().join("tiny.json");
+    std::fs::write(&scene, TINY).unwrap();
+    let out = dir.path().join("out");
+    let o = cntqc(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        !dir.path().join("out.partial").exists(),
+        "the staging directory is renamed"
+    );
+    for f in [
+        "steps.csv",
+        "steps.parquet",
+        "steps.png",
+        "provenance.json",
+        "summary.txt",
+        "morphology.pvd",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for c in [
+        "step",
+        "load",
+        "energy_ev",
+        "energy_intrawall_ev",
+        "energy_vdw_ev",
+        "energy_bridge_ev",
+        "reaction",
+        "iterations",
+        "converged",
+    ] {
+        assert!(header.contains(&c), "column {c} missing from {header:?}");
+    }
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(rows.len(), 4, "the rest state and three steps");
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let e: Vec<f64> = rows
+        .iter()
+        .map(|r| r[col("energy_ev")].parse().unwrap())
+        .collect();
+    let parts: Vec<f64> = rows
+        .iter()
+        .map(|r| {
+            ["energy_intrawall_ev", "energy_vdw_ev", "energy_bridge_ev"]
+                .iter()
+                .map(|c| r[col(c)].parse::<f64>().unwrap())
+                .sum()
+        })
+        .collect();
+    for (a, b) in e.iter().zip(&parts) {
+        assert!(
+            (a - b).abs() < 1e-8 * (1.0 + a.abs()),
+            "energy_ev is the sum of its parts"
+        );
+    }
+    assert!(
+        e.windows(2).all(|w| w[1] > w[0]),
+        "compression raises the energy: {e:?}"
+    );
+    assert!(rows.iter().all(|r| r[col("converged")] == "true"));
+    let p: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("provenance.json")).unwrap())
+            .unwrap();
+    assert_eq!(p["complete"], true);
+    assert_eq!(p["vdw"]["c6_ev_a6"], 15.2);
+    assert_eq!(p["scene"]["name"], "tiny_dwcnt");
+    assert_eq!(p["scene_sha256"].as_str().unwrap().len(), 64);
+    assert!(p["potential"]["rebo_sha256"].as_str().unwrap().len() == 64);
+    assert!(p["summary"]["initial_stiffness_ev_per_a"].as_f64().unwrap() > 0.0);
+    // Snapshots of steps 0 and 2 (every 2nd) and the last one (3); the PVD lists them.
+    let pvd = std::fs::read_to_string(out.join("morphology.pvd")).unwrap();
+    for s in ["step_0000.vtu", "step_0002.vtu", "step_0003.vtu"] {
+        assert!(out.join("morphology").join(s).is_file(), "{s}");
+        assert!(pvd.contains(s), "{s} in the PVD");
+    }
+    let vtu = std::fs::read_to_string(out.join("morphology/step_0003.vtu")).unwrap();
+    let points: usize = vtu
+        .split("NumberOfPoints=\"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let cells: usize = vtu
+        .split("NumberOfCells=\"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // Two walls of columns x (spans + 1) samples; quads between neighbouring rows.
+    assert!(points > 0 && cells > 0 && cells < points);
+    assert!(vtu.contains("Name=\"radial_deviation_a\""));
+    // An existing output directory is refused without --force, replaced with it.
+    let again = cntqc(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+}
+
+#[test]
+fn a_bad_scene_fails_before_any_output() {
+    let dir = TempDir::new("cli-run-bad");
+    let scene = dir.path().join("bad.json");
+    std::fs::write(
+        &scene,
+        TINY.replace("\"max_strain\": 0.006", "\"max_strian\": 0.006"),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = cntqc(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.json") && err.contains("max_strian"),
+        "{err}"
+    );
+    assert!(!out.exists() && !dir.path().join("out.partial").exists());
+}

@@ -1,0 +1,175 @@
+//! Scene files: every committed scene loads; bad scenes fail with an error that names the
+//! file and the field (schema errors through the field path, value errors with the value
+//! and the fix).
+
+use cntqc::scene::{LoadingSpec, Scene};
+use std::path::Path;
+
+const GOOD: &str = r#"{
+  "name": "tiny",
+  "walls": [[5, 5], [10, 10]],
+  "length_a": 20.0,
+  "loading": { "kind": "compression", "max_strain": 0.01, "steps": 2 }
+}"#;
+
+fn parse(text: &str) -> Result<Scene, String> {
+    Scene::parse(text, Path::new("scenes/test.json")).map_err(|e| e.to_string())
+}
+
+#[test]
+fn committed_scenes_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "json") {
+            let s = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!s.strains().is_empty());
+            n += 1;
+        }
+    }
+    assert!(
+        n >= 3,
+        "scenes/ should hold the SWCNT, DWCNT and 10-wall scenes"
+    );
+    let dw = Scene::load(&dir.join("dwcnt_compression.json")).unwrap();
+    assert_eq!(dw.walls, vec![[5, 5], [10, 10]]);
+    assert_eq!(dw.length_a, 60.0);
+}
+
+#[test]
+fn defaults_fill_a_minimal_scene() {
+    let s = parse(GOOD).unwrap();
+    assert_eq!(s.mesh.quadrature, [2, 2]);
+    let v = s.vdw.as_ref().expect("vdW on by default");
+    // The issue's default: 9 vdW points per element.
+    assert_eq!(v.quadrature, [3, 3]);
+    assert_eq!(v.c6_ev_a6, 15.2);
+    assert_eq!(s.boundary.clamped_rows, 2);
+    assert_eq!(s.strains(), vec![0.005, 0.01]);
+    assert!(matches!(
+        s.loading,
+        LoadingSpec::Compression { steps: 2, .. }
+    ));
+    // The mesh: columns from the span, at least min_columns.
+    let m = s.mesh_of(1, 1.42);
+    assert_eq!(m.columns, (42.6f64 / 2.5).round() as usize);
+    assert_eq!(m.axial_spans, 8);
+    let off =
+        parse(&GOOD.replace("\"length_a\": 20.0,", "\"length_a\": 20.0, \"vdw\": null,")).unwrap();
+    assert!(off.vdw.is_none());
+}
+
+/// Each bad scene and the text its error must contain.
+#[test]
+fn bad_scenes_name_the_file_and_the_field() {
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"lenght_a\": 3",
+            &["scenes/test.json", "unknown field `lenght_a`"],
+        ),
+        (
+            "\"steps\": 2",
+            "\"steps\": 2, \"foo\": 1",
+            &["loading", "unknown field `foo`"],
+        ),
+        (
+            "\"kind\": \"compression\"",
+            "\"kind\": \"torsion\"",
+            &["loading", "unknown variant `torsion`", "compression"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": -1.0",
+            &["`length_a` = -1", "positive"],
+        ),
+        (
+            "\"max_strain\": 0.01",
+            "\"max_strain\": 0.7",
+            &["`loading.max_strain` = 0.7", "(0, 0.5)"],
+        ),
+        ("\"steps\": 2", "\"steps\": 0", &["`loading.steps`"]),
+        (
+            "[[5, 5], [10, 10]]",
+            "[[10, 10], [5, 5]]",
+            &["`walls[1]`", "innermost first"],
+        ),
+        ("[[5, 5], [10, 10]]", "[[5, 6]]", &["`walls[0]`", "n >= m"]),
+        (
+            "[[5, 5], [10, 10]]",
+            "[]",
+            &["`walls`", "at least one wall"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": \"long\"",
+            &["`length_a`", "invalid type"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"quadrature\": [2, 7]}",
+            &["`mesh.quadrature`", "1 to 4"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"columns\": [8]}",
+            &["`mesh.columns`", "one entry per wall (2)"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"r_on_a\": 12.0}",
+            &["`vdw.r_on_a` = 12", "below r_cut_a"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"pairs\": \"some\"}",
+            &["vdw.pairs", "unknown variant `some`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"imperfection\": {\"amplitude_a\": -0.1}",
+            &["`imperfection.amplitude_a`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"imperfection\": {\"amplitude_a\": 0.1, \"shape\": \"square\"}",
+            &["imperfection.shape", "unknown variant `square`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"boundary\": {\"clamped_rows\": 0}",
+            &["`boundary.clamped_rows`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"solver\": {\"memory\": 0}",
+            &["`solver.memory`"],
+        ),
+        ("\"name\": \"tiny\",", "", &["missing field `name`"]),
+        ("}", "", &["scenes/test.json"]),
+    ];
+    for (from, to, expected) in cases {
+        let text = if *from == "}" {
+            GOOD.trim_end().trim_end_matches('}').to_string()
+        } else {
+            assert!(GOOD.contains(from), "{from}");
+            GOOD.replacen(from, to, 1)
+        };
+        let err = parse(&text).expect_err(&text);
+        for e in *expected {
+            assert!(
+                err.contains(e),
+                "error for {to:?} should contain {e:?}: {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_missing_scene_file_is_an_error_naming_it() {
+    let err = Scene::load(Path::new("scenes/does_not_exist.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("scenes/does_not_exist.json"), "{err}");
+}
