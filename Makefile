@@ -1,6 +1,7 @@
 # cntqc build and run targets. Everything a fresh machine needs installs from here.
 #
 #   make calibrate   stage one (ASE + LAMMPS) and stage two (fit) for every bridge type
+#   make run         run a scene with the shell solver (SCENE=scenes/dwcnt_compression.json)
 #   make test        the whole test suite (Rust + Python)
 #   make setup       Python virtual environment (pinned ASE, LAMMPS) and the Rust build
 #
@@ -22,7 +23,9 @@ export CNTQC_CACHE
 export CNTQC_VENV := $(VENV)
 export PYTHONPATH := $(CURDIR)/calibration
 
-.PHONY: setup venv build calibrate fit table test test-rust test-physics test-python \
+SCENE ?= scenes/dwcnt_compression.json
+
+.PHONY: setup venv build calibrate fit table run test test-rust test-physics test-python \
         fixtures bench fmt lint clean
 
 setup: venv build
@@ -55,6 +58,10 @@ fit: build
 
 table: build
 	$(CNTQC) table --format md
+
+# Run a scene with the shell solver: runs/<scene file name>/ (replaced if present).
+run: setup
+	$(CNTQC) run $(SCENE) --out runs/$(basename $(notdir $(SCENE))) --force
 
 test: test-rust test-python
 

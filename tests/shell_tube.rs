@@ -204,10 +204,11 @@ fn compression_steps_converge_and_the_reaction_is_the_energy_slope() {
             ..RelaxOptions::default()
         },
         max_halvings: 2,
+        imperfection: None,
     };
     relax_free(&tube, &mut state, &mut x, &opts.relax).unwrap();
     let strains = [0.002, 0.004, 0.006];
-    let run = compress(&tube, state, x, 2, &strains, &opts, None, &mut |_, _| {}).unwrap();
+    let run = compress(&tube, state, x, 2, &strains, &opts, &mut |_, _| {}).unwrap();
     assert!(run.stopped.is_none(), "{:?}", run.stopped);
     let r = &run.records;
     assert_eq!(r.len(), 4);

@@ -24,6 +24,9 @@ pub fn write(
     })
 }
 
+/// A plotted energy series: legend, colour, and the value of a record.
+type Series = (&'static str, RGBColor, fn(&StepRecord) -> f64);
+
 fn draw_steps(
     root: &Area,
     title: &str,
@@ -33,7 +36,7 @@ fn draw_steps(
     let root = root.titled(title, (FAMILY, 22))?;
     let (top, bottom) = root.split_vertically(470);
     let x = range(records.iter().map(|r| r.load).chain([0.0]));
-    let series: [(&str, RGBColor, fn(&StepRecord) -> f64); 4] = [
+    let series: [Series; 4] = [
         ("total", BLACK, |r| r.energy.total()),
         ("intra-wall", BLUE, |r| r.energy.intrawall_ev),
         ("vdW", GREEN, |r| r.energy.vdw_ev),

@@ -596,6 +596,10 @@ impl Scene {
                 ..self.relax_options()
             },
             max_halvings: self.solver.max_halvings,
+            imperfection: self
+                .imperfection
+                .as_ref()
+                .map(ImperfectionSpec::imperfection),
         }
     }
 

@@ -216,7 +216,7 @@ pub fn run_scene(
     }
     let seconds_per_evaluation = t1.elapsed().as_secs_f64() / reps as f64;
     let relaxed_dofs = dofs.clone();
-    let imperfection = scene.imperfection.as_ref().map(|i| i.imperfection());
+
     let strains = scene.strains();
     let targets = strains.len();
     let run = match &scene.loading {
@@ -227,7 +227,6 @@ pub fn run_scene(
             scene.boundary.clamped_rows,
             &strains,
             &scene.step_options(),
-            imperfection.as_ref(),
             &mut |record, dofs| {
                 observe(Progress::Step {
                     record,

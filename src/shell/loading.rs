@@ -45,6 +45,8 @@ pub struct StepOptions {
     pub relax: RelaxOptions,
     /// Halvings of the strain increment allowed for one scene step.
     pub max_halvings: usize,
+    /// Seeded imperfection added at the start of every step.
+    pub imperfection: Option<Imperfection>,
 }
 
 impl Default for StepOptions {
@@ -52,6 +54,7 @@ impl Default for StepOptions {
         Self {
             relax: RelaxOptions::default(),
             max_halvings: 4,
+            imperfection: None,
         }
     }
 }
@@ -321,8 +324,8 @@ pub struct CompressionRun {
 }
 
 /// Compress `tube` from the relaxed state `dofs` through the target strains `strains`
-/// (increasing, > 0), clamping `rows` end rows, with an optional seeded imperfection at
-/// every step. `observe` is called after every recorded
+/// (increasing, > 0), clamping `rows` end rows, with the optional seeded imperfection of
+/// `options` at every step. `observe` is called after every recorded
 /// state with the record and the DOFs (for morphology output and progress).
 pub fn compress(
     tube: &Tube,
@@ -331,7 +334,6 @@ pub fn compress(
     rows: usize,
     strains: &[f64],
     options: &StepOptions,
-    imperfection: Option<&Imperfection>,
     observe: &mut dyn FnMut(&StepRecord, &[f64]),
 ) -> Result<CompressionRun, LoadError> {
     let clamp = Compression::new(tube, &dofs, rows)?;
@@ -369,7 +371,7 @@ pub fn compress(
             let start = Instant::now();
             let mut trial = dofs.clone();
             clamp.predict(&mut trial, strain, next);
-            if let Some(imp) = imperfection {
+            if let Some(imp) = &options.imperfection {
                 seed_imperfection(
                     tube,
                     &mut trial,

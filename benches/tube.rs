@@ -1,0 +1,65 @@
+//! Cost of the shell solver's unit of work on the 6 nm (5,5)/(10,10) DWCNT of
+//! `scenes/dwcnt_compression.json` (its mesh and vdW settings): one energy + gradient
+//! evaluation of the whole tube at rest (warm shifts and pair lists), one right after a
+//! 0.25 % strain increment (every point re-relaxes its shift), and the vdW part alone. The
+//! intra-wall and vdW numbers come from the same run, side by side.
+//!
+//! Run with `make bench` (or `cargo bench --no-default-features --bench tube`).
+
+use cntqc::material::sheet::relaxed_bond_length;
+use cntqc::potential::{default_rebo_path, Rebo};
+use cntqc::scene::Scene;
+use cntqc::shell::loading::relax_free;
+use cntqc::shell::{Tube, TubeState};
+use divan::{black_box, Bencher};
+use std::path::Path;
+
+fn main() {
+    divan::main();
+}
+
+fn relaxed(vdw: bool) -> (Tube, TubeState, Vec<f64>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dwcnt_compression.json");
+    let mut scene = Scene::load(&path).unwrap();
+    if !vdw {
+        scene.vdw = None;
+    }
+    let rebo = Rebo::load(&default_rebo_path().unwrap(), scene.potential.cutoff.into()).unwrap();
+    let a0 = relaxed_bond_length(&rebo).unwrap();
+    let tube = scene.build(&rebo, a0, &path).unwrap();
+    let (_, refs) = cntqc::scene::run::wall_references(&rebo, a0, &scene.walls).unwrap();
+    let radii: Vec<f64> = refs.iter().map(|w| w.radius_a).collect();
+    let mut x = tube.cylinders(&radii, refs[0].axial_stretch);
+    let mut state = tube.state().unwrap();
+    relax_free(&tube, &mut state, &mut x, &scene.relax_options()).unwrap();
+    (tube, state, x)
+}
+
+#[divan::bench(args = [false, true])]
+fn energy_gradient_at_rest(b: Bencher, vdw: bool) {
+    let (tube, mut state, x) = relaxed(vdw);
+    let mut g = vec![0.0; x.len()];
+    b.bench_local(|| {
+        tube.energy_gradient(black_box(&x), &mut state, &mut g)
+            .unwrap()
+    });
+}
+
+#[divan::bench(args = [false, true])]
+fn energy_gradient_after_increment(b: Bencher, vdw: bool) {
+    // Alternate between the rest state and 0.25 % axial compression (affine): every
+    // quadrature point's shift has to be re-relaxed at each evaluation.
+    let (tube, mut state, x) = relaxed(vdw);
+    let mut y = x.clone();
+    for z in y.iter_mut().skip(2).step_by(3) {
+        *z *= 1.0 - 0.0025;
+    }
+    let mut g = vec![0.0; x.len()];
+    let mut flip = false;
+    b.bench_local(|| {
+        flip = !flip;
+        let s = if flip { &y } else { &x };
+        tube.energy_gradient(black_box(s), &mut state, &mut g)
+            .unwrap()
+    });
+}
