@@ -294,3 +294,30 @@ fn periodic_walls_under_axial_strain_match_the_exact_tube() {
         }
     }
 }
+
+#[test]
+fn a_nan_in_the_state_is_a_clear_error_not_a_silent_result() {
+    use cntqc::shell::{minimize, TubeObjective};
+    let tube = dwcnt(AxialEnds::Open, 20.0, 6, WallPairs::Adjacent);
+    let mut x = start(&tube);
+    x[7] = f64::NAN;
+    let mut obj = TubeObjective::new(&tube, tube.state().unwrap());
+    let err = minimize(&mut obj, &mut x, None, &RelaxOptions::default()).unwrap_err();
+    let msg = err.to_string();
+    println!("NaN DOF: {msg}");
+    assert!(
+        msg.contains("wall 0") && msg.contains("non-finite"),
+        "{msg}"
+    );
+    // A collapsed wall (all control points on the axis) names the wall and the element.
+    let mut y = start(&tube);
+    for v in y.iter_mut().take(3 * tube.walls()[0].control_points()) {
+        *v = 0.0;
+    }
+    let err = tube
+        .energy(&y, &mut tube.state().unwrap())
+        .unwrap_err()
+        .to_string();
+    println!("collapsed wall: {err}");
+    assert!(err.contains("wall 0") && err.contains("element"), "{err}");
+}

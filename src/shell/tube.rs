@@ -102,6 +102,15 @@ impl std::ops::Sub for EnergyParts {
     }
 }
 
+/// Energy-and-gradient evaluations of any tube in this process so far: read by progress
+/// displays (a long relaxation reports nothing else until it ends).
+static EVALUATIONS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// See [`EVALUATIONS`].
+pub fn evaluation_count() -> usize {
+    EVALUATIONS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 /// The immutable discretisation of a tube.
 #[derive(Debug, Clone)]
 pub struct Tube {
@@ -318,6 +327,7 @@ impl Tube {
         for (i, g) in wall_grads.iter().enumerate() {
             self.add_wall_gradient(i, g, grad);
         }
+        EVALUATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(parts)
     }
 

@@ -73,6 +73,8 @@ pub enum ShellError {
         expected: usize,
         got: usize,
     },
+    #[error("non-finite control point (NaN or infinite coordinate) in element {element}: the solver diverged or the input DOFs are corrupt")]
+    NonFinite { element: usize },
     #[error("degenerate surface (x_,1 x x_,2 = 0) at element {element}, quadrature point {point}")]
     Degenerate { element: usize, point: usize },
     #[error("material failure at element {element}, quadrature point {point}: {source}")]
@@ -600,6 +602,9 @@ pub fn compute_element_energy(
     xe: &[Vec3; NODES],
     eta: &mut [ShiftGuess],
 ) -> Result<f64, ShellError> {
+    if !xe.iter().all(|x| x.iter().all(|v| v.is_finite())) {
+        return Err(ShellError::NonFinite { element: e });
+    }
     let mut energy = 0.0;
     for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
         let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
@@ -620,6 +625,9 @@ pub fn compute_element_energy_gradient_into(
     eta: &mut [ShiftGuess],
     grad: &mut [Vec3; NODES],
 ) -> Result<f64, ShellError> {
+    if !xe.iter().all(|x| x.iter().all(|v| v.is_finite())) {
+        return Err(ShellError::NonFinite { element: e });
+    }
     let mut energy = 0.0;
     for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
         let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {

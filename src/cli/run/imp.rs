@@ -94,6 +94,31 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut last: Option<(usize, f64, Vec<f64>)> = None;
     let mut write_error: Option<anyhow::Error> = None;
     let mut tube_ref: Option<cntqc::shell::Tube> = None;
+    // A ticker for the phases that report nothing until they end (the free relaxation of
+    // a big tube, a long post-buckling step): evaluations and time every 10 s.
+    let ticking = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(!args.quiet));
+    let ticker = {
+        let ticking = ticking.clone();
+        let started = bar.started;
+        std::thread::spawn(move || {
+            let mut last = cntqc::shell::tube::evaluation_count();
+            let mut waited = 0;
+            while ticking.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(std::time::Duration::from_millis(250));
+                waited += 1;
+                if waited % 40 == 0 {
+                    let n = cntqc::shell::tube::evaluation_count();
+                    if n != last {
+                        eprintln!(
+                            "  ... {n} energy-gradient evaluations, {:.0} s",
+                            started.elapsed().as_secs_f64()
+                        );
+                        last = n;
+                    }
+                }
+            }
+        })
+    };
     let result = run_scene(&scene, &args.scene, &rebo, &mut |p| match p {
         Progress::Built { tube } => {
             tube_ref = Some(tube.clone());
@@ -147,6 +172,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         }
     });
     bar.done();
+    ticking.store(false, std::sync::atomic::Ordering::Relaxed);
+    let _ = ticker.join();
     let result = result?;
     if let Some(e) = write_error {
         return Err(e.context("writing morphology"));
