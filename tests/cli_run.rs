@@ -109,11 +109,17 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
     assert_eq!(p["scene_sha256"].as_str().unwrap().len(), 64);
     assert!(p["potential"]["rebo_sha256"].as_str().unwrap().len() == 64);
     assert!(p["summary"]["initial_stiffness_ev_per_a"].as_f64().unwrap() > 0.0);
-    // Snapshots of steps 0 and 2 (every 2nd) and the last one (3); the PVD lists them.
+    // Snapshots of steps 0 and 2 (every 2nd) and the last one (3), in time order.
     let pvd = std::fs::read_to_string(out.join("morphology.pvd")).unwrap();
-    for s in ["step_0000.vtu", "step_0002.vtu", "step_0003.vtu"] {
+    let listed: Vec<&str> = pvd
+        .split("file=\"morphology/")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .collect();
+    assert_eq!(listed, ["step_0000.vtu", "step_0002.vtu", "step_0003.vtu"]);
+    assert!(!out.join("morphology/step_0001.vtu").exists());
+    for s in &listed {
         assert!(out.join("morphology").join(s).is_file(), "{s}");
-        assert!(pvd.contains(s), "{s} in the PVD");
     }
     let vtu = std::fs::read_to_string(out.join("morphology/step_0003.vtu")).unwrap();
     let points: usize = vtu

@@ -20,7 +20,9 @@ fn scene(name: &str) -> (Scene, PathBuf) {
 
 fn run(scene: &Scene, path: &Path) -> SceneResult {
     let rebo = common::rebo(Cutoff::MtbG2);
-    run_scene(scene, path, &rebo, &mut |_| {}).unwrap()
+    let r = run_scene(scene, path, &rebo, &mut |_| {}).unwrap();
+    assert!(r.run.stopped.is_none(), "{:?}", r.run.stopped);
+    r
 }
 
 /// (grip stiffness, middle-half stiffness, exact tubes, flat formula), eV/A.
@@ -73,7 +75,8 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
 }
 
 #[test]
-fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
+fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent_and_the_flat_formula_within_4(
+) {
     let (mut s, path) = scene("mwcnt10_compression.json");
     // 6 nm instead of 34: the middle-half stiffness does not depend on the length, and the
     // test stays near 30 s. The scene's 3 A spans: coarser spans alias the vdW integral

@@ -112,9 +112,10 @@ fn relaxed_dwcnt_spacing_and_vdw_energy_match_lammps_within_2_percent() {
         e.intrawall_ev,
         num(&f, "rebo_energy_ev"),
     );
-    assert!((spacing / s_l - 1.0).abs() < 0.02);
-    assert!((e.vdw_ev / e_l - 1.0).abs() < 0.02);
-    assert!((length / l_l - 1.0).abs() < 0.002);
+    // The issue asks for 2 %; measured -0.003 % and -0.06 %, guarded at 0.1 % and 0.5 %.
+    assert!((spacing / s_l - 1.0).abs() < 1e-3);
+    assert!((e.vdw_ev / e_l - 1.0).abs() < 5e-3);
+    assert!((length / l_l - 1.0).abs() < 1e-4);
 }
 
 #[test]
@@ -124,6 +125,7 @@ fn swcnt_buckling_strain_is_compared_with_lammps() {
     let scene = Scene::load(&path).unwrap();
     let rebo = common::rebo(Cutoff::MtbG2);
     let r = run_scene(&scene, &path, &rebo, &mut |_| {}).unwrap();
+    assert!(r.run.stopped.is_none(), "{:?}", r.run.stopped);
     let s = &r.summary;
     let lammps_perturbed = num(&f["perturbed"], "buckling_strain");
     let lammps_perfect = num(&f, "buckling_strain");
@@ -140,8 +142,8 @@ fn swcnt_buckling_strain_is_compared_with_lammps() {
         s.total_seconds,
     );
     assert!((s.relaxed_length_a / num(&f, "relaxed_length_a") - 1.0).abs() < 0.01);
-    // Both seed the symmetry breaking (cntqc: 0.002 A random radial; LAMMPS: 0.001 A Euler
-    // nudge); the continuum and the atomistic tube buckle within one percent of strain.
+    // Both seed the symmetry breaking with a 0.001 A Euler-mode nudge at every step; the
+    // continuum and the atomistic tube buckle within one percent of strain (measured: 0.5 %).
     assert!(
         (mine - lammps_perturbed).abs() < 0.01,
         "{mine} vs {lammps_perturbed}"

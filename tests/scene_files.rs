@@ -147,6 +147,32 @@ fn bad_scenes_name_the_file_and_the_field() {
             &["`solver.memory`"],
         ),
         ("\"name\": \"tiny\",", "", &["missing field `name`"]),
+        (
+            "\"name\": \"tiny\"",
+            "\"name\": \"..\"",
+            &["`name`", "output directory"],
+        ),
+        ("\"name\": \"tiny\"", "\"name\": \"a/b\"", &["`name`"]),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"axial_spans\": 0}",
+            &["`mesh.axial_spans`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"boundary\": {\"clamped_rows\": 6}",
+            &["`boundary.clamped_rows` = 6", "none free"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"span_a\": 0.001}",
+            &["`mesh.span_a`", "DOFs"],
+        ),
+        (
+            "\"steps\": 2",
+            "\"steps\": 1000000000",
+            &["`loading.steps`"],
+        ),
         ("}", "", &["scenes/test.json"]),
     ];
     for (from, to, expected) in cases {

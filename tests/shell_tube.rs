@@ -290,7 +290,7 @@ fn periodic_walls_under_axial_strain_match_the_exact_tube() {
                 de / de_exact - 1.0,
                 100.0 * (k / flat - 1.0)
             );
-            assert!((de / de_exact - 1.0).abs() < 2e-3, "{de} vs {de_exact}");
+            assert!((de / de_exact - 1.0).abs() < 5e-5, "{de} vs {de_exact}");
         }
     }
 }
@@ -320,4 +320,66 @@ fn a_nan_in_the_state_is_a_clear_error_not_a_silent_result() {
         .to_string();
     println!("collapsed wall: {err}");
     assert!(err.contains("wall 0") && err.contains("element"), "{err}");
+}
+
+#[test]
+fn vdw_gradient_with_many_periodic_images_matches_central_differences() {
+    use cntqc::shell::VdwPair;
+    // A 5 A period: |k| <= ceil(11 / 5) = 3 images each side. The vdW term alone, so that
+    // the intra-wall gradient cannot hide an image or dE/dT error.
+    let a = wall(5, 8, 2, AxialEnds::Periodic, 5.0);
+    let b = wall(10, 12, 2, AxialEnds::Periodic, 5.0);
+    let (r5, s5) = exact_radius(5);
+    let (r10, _) = exact_radius(10);
+    let mut xa = a.cylinder(r5, s5);
+    let mut xb = b.cylinder(r10, s5);
+    perturb(&mut xa, 0.05, 21);
+    perturb(&mut xb, 0.05, 22);
+    // Both walls share one period, as in a Tube.
+    let ta = a.period_offset().unwrap();
+    let tb = b.period_offset().unwrap();
+    let t: Vec<f64> = xa[ta..ta + 3].to_vec();
+    xb[tb..tb + 3].copy_from_slice(&t);
+    let mut vdw = VdwPair::new(LennardJones::default(), 1.0)
+        .unwrap()
+        .with_quadrature([3, 3]);
+    let (mut ga, mut gb) = (vec![0.0; xa.len()], vec![0.0; xb.len()]);
+    let e = vdw
+        .energy_gradient_into(&a, &xa, &b, &xb, &mut ga, &mut gb)
+        .unwrap();
+    assert!(e < -0.5, "{e}");
+    let gmax = ga.iter().chain(&gb).fold(0.0f64, |m, v| m.max(v.abs()));
+    let h = 1e-4;
+    let mut worst = 0.0f64;
+    let energy = |xa: &[f64], xb: &[f64]| {
+        VdwPair::new(LennardJones::default(), 1.0)
+            .unwrap()
+            .with_quadrature([3, 3])
+            .energy(&a, xa, &b, xb)
+            .unwrap()
+    };
+    let mut rng = Rng::new(5);
+    for _ in 0..30 {
+        let i = ((rng.sym() * 0.5 + 0.5) * (3 * a.control_points()) as f64) as usize;
+        let fd = |d: f64| {
+            let mut y = xa.clone();
+            y[i] += d;
+            energy(&y, &xb)
+        };
+        let g = (8.0 * (fd(h) - fd(-h)) - (fd(2.0 * h) - fd(-2.0 * h))) / (12.0 * h);
+        worst = worst.max((ga[i] - g).abs() / gmax);
+    }
+    // dE/dT: move the shared period of both walls together.
+    for d in 0..3 {
+        let fd = |dd: f64| {
+            let (mut ya, mut yb) = (xa.clone(), xb.clone());
+            ya[ta + d] += dd;
+            yb[tb + d] += dd;
+            energy(&ya, &yb)
+        };
+        let g = (8.0 * (fd(h) - fd(-h)) - (fd(2.0 * h) - fd(-2.0 * h))) / (12.0 * h);
+        worst = worst.max((ga[ta + d] + gb[tb + d] - g).abs() / gmax);
+    }
+    println!("vdW with 3 images each side: max |g - g_fd| / max|g| = {worst:.2e}");
+    assert!(worst < 1e-6, "{worst}");
 }

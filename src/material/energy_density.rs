@@ -395,7 +395,11 @@ impl EnergyDensity {
             for _ in 0..12 {
                 let previous = e.w_eta.norm();
                 let step = -(h_inv * e.w_eta);
-                let next = self.evaluate_at_shift(c, k, e.eta + step)?;
+                // A trial outside the potential's domain ends the chord iteration (the
+                // damped Newton fallback below copes), it is not an error.
+                let Ok(next) = self.evaluate_at_shift(c, k, e.eta + step) else {
+                    break;
+                };
                 if next.w_eta.norm() >= 0.5 * previous {
                     break;
                 }
@@ -404,8 +408,12 @@ impl EnergyDensity {
                 let y = next.w_eta - e.w_eta;
                 let hy = h_inv * y;
                 let denom = step.dot(&hy);
-                if denom.abs() > f64::MIN_POSITIVE {
-                    h_inv += (step - hy) * (step.transpose() * h_inv) / denom;
+                if denom.abs() > 1e-12 * step.norm() * hy.norm() {
+                    let updated = h_inv + (step - hy) * (step.transpose() * h_inv) / denom;
+                    // Keep the inverse positive definite (a minimum, not a saddle).
+                    if updated[(0, 0)] > 0.0 && updated.determinant() > 0.0 {
+                        h_inv = updated;
+                    }
                 }
                 e = next;
                 steps += 1;

@@ -398,8 +398,20 @@ impl Scene {
                 bad(field, v.to_string(), "must be a positive finite number")
             }
         };
-        if self.name.trim().is_empty() {
-            return bad("name", "\"\"".into(), "give the scene a name");
+        // The name is the default output directory (runs/<name>): a plain file name.
+        if self.name.is_empty()
+            || self.name == "."
+            || self.name == ".."
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
+        {
+            return bad(
+                "name",
+                format!("{:?}", self.name),
+                "use letters, digits, '_', '-' and '.' only (it names the output directory)",
+            );
         }
         if self.walls.is_empty() {
             return bad("walls", "[]".into(), "list at least one wall as [n, m]");
@@ -448,6 +460,35 @@ impl Scene {
                 );
             }
         }
+        if self.mesh.axial_spans == Some(0) {
+            return bad(
+                "mesh.axial_spans",
+                "0".into(),
+                "at least one span along the axis",
+            );
+        }
+        // Size: refuse meshes that would not fit in memory before building anything.
+        let dofs: usize = (0..self.walls.len())
+            .map(|i| {
+                let m = self.mesh_of(i, 1.42);
+                3 * m.columns * (m.axial_spans + 3)
+            })
+            .sum();
+        if dofs > 5_000_000 {
+            return bad(
+                "mesh.span_a",
+                self.mesh.span_a.to_string(),
+                &format!("gives about {dofs} DOFs (limit 5e6); use larger spans"),
+            );
+        }
+        let rows = self.mesh_of(0, 1.42).axial_spans + 3;
+        if 2 * self.boundary.clamped_rows >= rows {
+            return bad(
+                "boundary.clamped_rows",
+                self.boundary.clamped_rows.to_string(),
+                &format!("{rows} control rows along the axis leave none free; use fewer clamped rows or more axial spans"),
+            );
+        }
         let quadrature = |field: &str, q: [usize; 2]| {
             if q.iter().all(|&q| (1..=4).contains(&q)) {
                 Ok(())
@@ -487,8 +528,12 @@ impl Scene {
                         "compressive strain must lie in (0, 0.5)",
                     );
                 }
-                if *steps == 0 {
-                    return bad("loading.steps", "0".into(), "at least one load step");
+                if *steps == 0 || *steps > 100_000 {
+                    return bad(
+                        "loading.steps",
+                        steps.to_string(),
+                        "between 1 and 100000 load steps",
+                    );
                 }
             }
         }

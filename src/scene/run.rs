@@ -142,7 +142,9 @@ pub fn initial_stiffness(
 ) -> Option<f64> {
     let pts: Vec<(f64, f64)> = records
         .iter()
-        .filter(|r| r.load > 0.0 && r.load <= e_max * (1.0 + 1e-12) && r.converged)
+        .filter(|r| {
+            r.load > 0.0 && r.load <= e_max * (1.0 + 1e-12) && r.converged && strain(r).is_finite()
+        })
         .map(|r| (strain(r), r.reaction_ev_per_a))
         .collect();
     match pts.len() {
@@ -163,7 +165,8 @@ pub fn initial_stiffness(
     }
 }
 
-/// Strain of the last state before the reaction first drops by more than 5 %.
+/// Strain of the last state before the reaction first drops by more than 5 % (converged
+/// states only).
 pub fn buckling_strain(records: &[StepRecord]) -> Option<f64> {
     records
         .windows(2)

@@ -9,7 +9,8 @@
 //! Each step starts from the previous equilibrium mapped affinely to the new length (a
 //! predictor that leaves only the non-affine part to the minimiser) and is minimised by
 //! [`minimize`]. A step that does not converge is retried from the last equilibrium with half
-//! the strain increment, up to `max_halvings` times; then the run stops.
+//! the strain increment (kept until the scene step's target is reached), down to
+//! 1 / 2^max_halvings of the scene step; a failure at that size stops the run.
 //!
 //! Reported per step: the energy split (relative to the relaxed unloaded state), the axial
 //! reaction F = -sum over the top clamped rows of dE/dz (eV/A, positive in compression,
@@ -158,9 +159,15 @@ impl Compression {
                 .collect()
         };
         let quarter_rows = [quarter(0.25), quarter(0.75)];
+        // The middle half must lie between the clamps; on very short meshes it does not.
+        let free_quarters = quarter_rows.iter().flatten().all(|&k| !fixed[k]);
         let mean =
             |idx: &[usize], x: &[f64]| idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64;
-        let mid_length = mean(&quarter_rows[1], dofs) - mean(&quarter_rows[0], dofs);
+        let mid_length = if free_quarters {
+            mean(&quarter_rows[1], dofs) - mean(&quarter_rows[0], dofs)
+        } else {
+            f64::NAN
+        };
         Ok(Self {
             quarter_rows,
             mid_length,
@@ -196,7 +203,8 @@ impl Compression {
         }
     }
 
-    /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]).
+    /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]); NaN when the
+    /// quarter rows are clamped (fewer than about 9 control rows).
     pub fn mid_strain(&self, dofs: &[f64]) -> f64 {
         let mean = |idx: &[usize]| idx.iter().map(|&i| dofs[i]).sum::<f64>() / idx.len() as f64;
         1.0 - (mean(&self.quarter_rows[1]) - mean(&self.quarter_rows[0])) / self.mid_length
@@ -360,10 +368,14 @@ pub fn compress(
     let mut strain = 0.0;
     let mut stopped = None;
     'targets: for (t, &target) in strains.iter().enumerate() {
+        // The increment is halved on each failure and then kept until the target is
+        // reached: at most 2^max_halvings sub-steps per scene step, never a creeping
+        // sequence of ever smaller ones.
+        let full = target - strain;
         let mut halvings = 0;
         while strain < target {
-            let increment = (target - strain) / f64::powi(2.0, halvings as i32);
-            let next = if halvings == 0 {
+            let increment = full / f64::powi(2.0, halvings as i32);
+            let next = if target - (strain + increment) <= 1e-9 * full {
                 target
             } else {
                 strain + increment
@@ -429,8 +441,6 @@ pub fn compress(
             dofs = trial;
             state = trial_state;
             strain = next;
-            // After a successful sub-step, try the rest of the way in one go again.
-            halvings = halvings.saturating_sub(1);
         }
     }
     Ok(CompressionRun {

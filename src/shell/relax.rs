@@ -193,8 +193,10 @@ impl<O: Objective> CostFunction for Problem<'_, '_, O> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> Result<f64, argmin::core::Error> {
-        // A trial step outside the model's domain (NaN) is reported as +inf, which the line
-        // search treats as "too far" and shortens.
+        // A NaN energy is reported as +inf. argmin's More-Thuente does not backtrack on it:
+        // it stops with an error, `minimize` restarts from the last accepted point (or
+        // reports the stop), and the load stepping halves the increment. No NaN reaches the
+        // returned DOFs: the last accepted iterate is used.
         let e = self.evaluate(p)?.0;
         Ok(if e.is_finite() { e } else { f64::INFINITY })
     }

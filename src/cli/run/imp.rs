@@ -75,7 +75,17 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     };
     let rebo = Rebo::load(&rebo_path, scene.potential.cutoff.into())
         .with_context(|| format!("loading {}", rebo_path.display()))?;
-    let partial = PathBuf::from(format!("{}.partial", out.display()));
+    // The staging directory sits beside DIR (`runs/x/` and `runs/x` stage in `runs/x.partial`).
+    let Some(leaf) = out.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        bail!(
+            "--out {} does not name a directory. Fix: give a path such as runs/my_run",
+            out.display()
+        );
+    };
+    let partial = out
+        .parent()
+        .unwrap_or_else(|| Path::new(""))
+        .join(format!("{leaf}.partial"));
     if partial.exists() {
         std::fs::remove_dir_all(&partial)
             .with_context(|| format!("removing the stale {}", partial.display()))?;
@@ -91,7 +101,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let every = scene.output.vtu_every;
     let per_span = scene.output.samples_per_span;
     let mut pvd: Vec<(f64, PathBuf)> = Vec::new();
+    // The latest state without a snapshot, and the latest state of all.
     let mut last: Option<(usize, f64, Vec<f64>)> = None;
+    let mut final_step = 0;
     let mut write_error: Option<anyhow::Error> = None;
     let mut tube_ref: Option<cntqc::shell::Tube> = None;
     // A ticker for the phases that report nothing until they end (the free relaxation of
@@ -154,6 +166,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
             ));
+            final_step = r.step;
             if every > 0 && write_error.is_none() {
                 if r.step % every == 0 {
                     if let Some(tube) = &tube_ref {
@@ -180,7 +193,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     }
     // The last state always gets a snapshot.
     if let (Some((step, load, dofs)), true) = (last, every > 0) {
-        if pvd.last().is_none_or(|(l, _)| *l != load) {
+        if step == final_step {
             let name = PathBuf::from(format!("morphology/step_{step:04}.vtu"));
             vtu::write_vtu(
                 &partial.join(&name),
@@ -207,6 +220,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     )?;
     write_text(&partial.join("summary.txt"), &summary(&scene, &result))?;
     if out.exists() {
+        if !args.force {
+            bail!(
+                "{} appeared while the run was going; the results are in {}. Fix: move one of them, or rerun with --force",
+                out.display(),
+                partial.display()
+            );
+        }
         std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
     }
     std::fs::rename(&partial, &out)
