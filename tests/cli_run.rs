@@ -122,24 +122,11 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
         assert!(out.join("morphology").join(s).is_file(), "{s}");
     }
     let vtu = std::fs::read_to_string(out.join("morphology/step_0003.vtu")).unwrap();
-    let points: usize = vtu
-        .split("NumberOfPoints=\"")
-        .nth(1)
-        .unwrap()
-        .split('"')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    let cells: usize = vtu
-        .split("NumberOfCells=\"")
-        .nth(1)
-        .unwrap()
-        .split('"')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let attribute = |name: &str| -> usize {
+        let after = vtu.split(&format!("{name}=\"")).nth(1).unwrap();
+        after.split('"').next().unwrap().parse().unwrap()
+    };
+    let (points, cells) = (attribute("NumberOfPoints"), attribute("NumberOfCells"));
     // Two walls of columns x (spans + 1) samples; quads between neighbouring rows.
     assert!(points > 0 && cells > 0 && cells < points);
     assert!(vtu.contains("Name=\"radial_deviation_a\""));

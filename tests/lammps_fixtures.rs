@@ -4,35 +4,21 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use cntqc::lattice::Chirality;
 use cntqc::material::sheet::Sheet;
 use cntqc::material::tension::{tension_curve, uniaxial, Direction};
 use cntqc::material::tube::relax_tube;
 use cntqc::math::Vec2;
 use cntqc::potential::Cutoff;
-use common::rebo;
+use common::{num, rebo};
 use serde_json::Value;
 
 const CUTOFFS: [Cutoff; 2] = [Cutoff::MtbG2, Cutoff::Stock];
 
 fn fixture(name: &str, cutoff: Cutoff) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/lammps")
-        .join(format!("{name}_{}.json", cutoff.name()));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e}. Fix: run `make fixtures`", path.display()));
-    let v: Value =
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(v["cutoff"], cutoff.name(), "{}", path.display());
+    let v = common::lammps_fixture(&format!("{name}_{}.json", cutoff.name()));
+    assert_eq!(v["cutoff"], cutoff.name(), "{name}");
     v
-}
-
-fn num(v: &Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("fixture field `{key}` missing or not a number in {v}"))
 }
 
 #[test]

@@ -18,23 +18,9 @@ use cntqc::shell::{
     AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwSettings, Wall, WallMesh,
     WallPairs,
 };
-use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-fn fixture(name: &str) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/lammps")
-        .join(name);
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e}. Fix: run `make fixtures`", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn num(v: &Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("fixture field `{key}` missing or not a number"))
-}
+use common::{lammps_fixture as fixture, num};
 
 #[test]
 fn relaxed_dwcnt_spacing_and_vdw_energy_match_lammps_within_2_percent() {

@@ -6,29 +6,22 @@
 mod common;
 
 use cntqc::lattice::{Chirality, ReferenceLattice};
-use cntqc::material::sheet::relaxed_bond_length;
 use cntqc::material::tube::relax_tube;
 use cntqc::material::EnergyDensity;
 use cntqc::material::ShiftGuess;
 use cntqc::math::Vec3;
-use cntqc::potential::{Cutoff, Rebo};
+use cntqc::potential::Rebo;
 use cntqc::shell::wall::NODES;
 use cntqc::shell::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
     compute_wall_energy_gradient_into, relax_wall, AxialEnds, RelaxOptions, Termination, Wall,
     WallMesh,
 };
-use common::{rebo, relative_deviation, Rng};
+use common::{relative_deviation, Rng};
 use std::f64::consts::PI;
-use std::sync::OnceLock;
 
 fn material() -> &'static (Rebo, f64) {
-    static M: OnceLock<(Rebo, f64)> = OnceLock::new();
-    M.get_or_init(|| {
-        let r = rebo(Cutoff::MtbG2);
-        let a0 = relaxed_bond_length(&r).unwrap();
-        (r, a0)
-    })
+    common::mtb_g2_material()
 }
 
 fn wall(chirality: (u32, u32), mesh: WallMesh) -> Wall {

@@ -5,25 +5,18 @@
 mod common;
 
 use cntqc::lattice::{Chirality, ReferenceLattice};
-use cntqc::material::sheet::relaxed_bond_length;
 use cntqc::material::tube::relax_tube;
 use cntqc::material::EnergyDensity;
-use cntqc::potential::{Cutoff, Rebo};
+use cntqc::potential::Rebo;
 use cntqc::shell::loading::{compress, relax_free, Compression, StepOptions};
 use cntqc::shell::{
     AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwSettings, Wall, WallMesh,
     WallPairs,
 };
-use common::{rebo, Rng};
-use std::sync::OnceLock;
+use common::Rng;
 
 fn material() -> &'static (Rebo, f64) {
-    static M: OnceLock<(Rebo, f64)> = OnceLock::new();
-    M.get_or_init(|| {
-        let r = rebo(Cutoff::MtbG2);
-        let a0 = relaxed_bond_length(&r).unwrap();
-        (r, a0)
-    })
+    common::mtb_g2_material()
 }
 
 fn wall(n: u32, columns: usize, spans: usize, ends: AxialEnds, length: f64) -> Wall {

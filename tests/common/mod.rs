@@ -324,3 +324,30 @@ pub fn relative_deviation(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
     dev / scale
 }
+
+/// A committed LAMMPS fixture of `tests/fixtures/lammps` as JSON.
+pub fn lammps_fixture(file: &str) -> Value {
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/lammps")
+        .join(file);
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}. Fix: run `make fixtures`", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// A number field of a fixture object.
+pub fn num(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("fixture field `{key}` missing or not a number in {v}"))
+}
+
+/// The MTB-G2 potential and its relaxed sheet bond length, loaded once per test binary.
+pub fn mtb_g2_material() -> &'static (Rebo, f64) {
+    static M: std::sync::OnceLock<(Rebo, f64)> = std::sync::OnceLock::new();
+    M.get_or_init(|| {
+        let r = rebo(Cutoff::MtbG2);
+        let a0 = cntqc::material::sheet::relaxed_bond_length(&r).unwrap();
+        (r, a0)
+    })
+}
