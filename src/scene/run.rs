@@ -189,8 +189,8 @@ pub fn run_scene(
     observe(Progress::Built { tube: &tube });
     let (yt, walls) = wall_references(rebo, a0, &scene.walls)?;
     let radii: Vec<f64> = walls.iter().map(|w| w.radius_a).collect();
-    let stretch = walls.iter().map(|w| w.axial_stretch).sum::<f64>() / walls.len() as f64;
-    let mut dofs = tube.cylinders(&radii, stretch);
+    let stretches: Vec<f64> = walls.iter().map(|w| w.axial_stretch).collect();
+    let mut dofs = tube.cylinders_each(&radii, &stretches);
     let mut state = tube.state().map_err(|e| RunError::Relax(e.into()))?;
     let t0 = Instant::now();
     let relax = relax_free(&tube, &mut state, &mut dofs, &scene.relax_options())
