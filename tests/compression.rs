@@ -75,8 +75,7 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
 }
 
 #[test]
-fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent_and_the_flat_formula_within_4(
-) {
+fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_within_3_percent() {
     let (mut s, path) = scene("mwcnt10_compression.json");
     // 6 nm instead of 34: the middle-half stiffness does not depend on the length, and the
     // test stays near 30 s. The scene's 3 A spans: coarser spans alias the vdW integral
@@ -84,17 +83,40 @@ fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent_and_th
     s.length_a = 60.0;
     let r = run(&prebuckling(s), &path);
     let (k, km, exact, flat) = report("10-wall 6 nm", &r);
-    // Measured: +1.71 % over the exact isolated tubes at 6 nm and at 12 nm alike (so not an
-    // end effect): the nine vdW interfaces stiffen the compressed tube (a periodic
-    // (45,45)/(50,50) pair: +0.3 %; the open pair's middle half: +0.45 % over no vdW).
+    // Measured with all wall pairs: +0.07 % over the exact isolated tubes. (With adjacent
+    // pairs only it was +1.2 to +1.7 %: dropping the next-nearest walls is not neutral.)
     assert!((km / exact - 1.0).abs() < 0.03, "{km} vs {exact}");
-    // PHYSICS.md section 7 asks for 3 % against 2 pi Y_s t sum R_i; measured +3.0 %, of
-    // which +1.3 % is REBO-II's curvature stiffening of the small walls (exact tubes,
-    // confirmed by LAMMPS) and +1.7 % the vdW coupling.
-    assert!((km / flat - 1.0).abs() < 0.04, "{km} vs {flat}");
+    // PHYSICS.md section 7: within 3 % of 2 pi Y_s t sum R_i. Measured +1.37 %, which is
+    // REBO-II's curvature stiffening of the small walls (exact tubes, confirmed by LAMMPS).
+    assert!((km / flat - 1.0).abs() < 0.03, "{km} vs {flat}");
     assert!(k > km);
     println!(
         "flat formula {:.3e} nN (PHYSICS.md: ~2.86e4 nN)",
         flat * NN_PER_EV_PER_A
     );
+    // PHYSICS.md section 4: measure what the next-nearest walls contribute before skipping
+    // them. At the relaxed state, the scene's pairs (all) against adjacent ones only:
+    assert_eq!(r.tube.vdw().unwrap().pairs, cntqc::shell::WallPairs::All);
+    let (mut adjacent, _) = scene("mwcnt10_compression.json");
+    adjacent.length_a = 60.0;
+    adjacent.vdw.as_mut().unwrap().pairs = cntqc::shell::WallPairs::Adjacent;
+    let rebo = common::rebo(Cutoff::MtbG2);
+    let tube_adj = adjacent.build(&rebo, r.a0, &path).unwrap();
+    let e_adj = tube_adj
+        .energy(&r.relaxed_dofs, &mut tube_adj.state().unwrap())
+        .unwrap();
+    let e_all = r
+        .tube
+        .energy(&r.relaxed_dofs, &mut r.tube.state().unwrap())
+        .unwrap();
+    let share = e_all.vdw_ev / e_adj.vdw_ev - 1.0;
+    println!(
+        "vdW at rest: adjacent pairs {:.4} eV, all pairs {:.4} eV: the others add {:+.3} %",
+        e_adj.vdw_ev,
+        e_all.vdw_ev,
+        100.0 * share
+    );
+    // Walls two apart (6.8 A) sit inside the 10 A cutoff and add about 6 % of the binding:
+    // not negligible, hence `all` in the scene and as the default.
+    assert!(share > 0.03 && share < 0.10, "{share}");
 }

@@ -10,7 +10,7 @@
 //!   "walls": [[5, 5], [10, 10]],
 //!   "length_a": 60.0,
 //!   "mesh": { "span_a": 2.5, "quadrature": [2, 2] },
-//!   "vdw": { "pairs": "adjacent", "quadrature": [3, 3] },
+//!   "vdw": { "pairs": "all", "quadrature": [3, 3] },
 //!   "boundary": { "clamped_rows": 2 },
 //!   "loading": { "kind": "compression", "max_strain": 0.08, "steps": 32 } }
 //! ```
@@ -131,8 +131,11 @@ impl Default for MeshSpec {
     }
 }
 
+/// All pairs: walls two apart (6.8 A for armchair MWCNTs) are inside the 10 A cutoff and add
+/// about 6 % of the vdW energy of a 10-wall tube (tests/compression.rs); pairs farther apart
+/// than the cutoff cost only an empty pair list.
 fn default_pairs() -> WallPairs {
-    WallPairs::Adjacent
+    WallPairs::All
 }
 fn default_c6() -> f64 {
     GIRIFALCO_C6
@@ -335,7 +338,7 @@ pub struct Scene {
     pub potential: PotentialSpec,
     #[serde(default)]
     pub mesh: MeshSpec,
-    /// Inter-wall vdW; `null` switches it off. Default: on, adjacent pairs.
+    /// Inter-wall vdW; `null` switches it off. Default: on, all wall pairs.
     #[serde(default = "default_vdw_some")]
     pub vdw: Option<VdwSpec>,
     #[serde(default)]

@@ -189,8 +189,12 @@ pub fn run_scene(
     observe(Progress::Built { tube: &tube });
     let (yt, walls) = wall_references(rebo, a0, &scene.walls)?;
     let radii: Vec<f64> = walls.iter().map(|w| w.radius_a).collect();
-    let stretches: Vec<f64> = walls.iter().map(|w| w.axial_stretch).collect();
-    let mut dofs = tube.cylinders_each(&radii, &stretches);
+    // One common axial stretch (the mean of the walls'): with each wall at its own relaxed
+    // length the ends start misaligned and the free relaxation spends hundreds of
+    // iterations on the soft relative sliding of the walls (DWCNT: 133 instead of 52
+    // iterations; 10 walls: minutes).
+    let stretch = walls.iter().map(|w| w.axial_stretch).sum::<f64>() / walls.len() as f64;
+    let mut dofs = tube.cylinders(&radii, stretch);
     let mut state = tube.state().map_err(|e| RunError::Relax(e.into()))?;
     let t0 = Instant::now();
     let relax = relax_free(&tube, &mut state, &mut dofs, &scene.relax_options())
