@@ -330,7 +330,8 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, RecordsError> {
     })
 }
 
-pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
+/// Lower-case hex sha256 of `bytes` (provenance hashes).
+pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)
         .iter()
         .map(|b| format!("{b:02x}"))

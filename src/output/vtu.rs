@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use super::OutputError;
 use crate::math::Vec3;
+use crate::shell::tube::radii_about_centroid;
 use crate::shell::Tube;
 
 /// The surface samples of every wall at `dofs`.
@@ -35,11 +36,7 @@ impl Snapshot {
             let (pts, [na, nb]) = wall
                 .surface_grid(&tube.wall_dofs(w, dofs), per_span)
                 .map_err(|e| OutputError::Morphology(format!("wall {w}: {e}")))?;
-            let c = pts.iter().fold(Vec3::zeros(), |a, p| a + p) / pts.len() as f64;
-            let r: Vec<f64> = pts
-                .iter()
-                .map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt())
-                .collect();
+            let r = radii_about_centroid(&pts);
             let mean = r.iter().sum::<f64>() / r.len() as f64;
             let base = s.points.len();
             for j in 0..nb.saturating_sub(1) {

@@ -347,14 +347,19 @@ impl Tube {
                 let x = self.walls[i]
                     .positions(&self.wall_dofs(i, dofs))
                     .map_err(|source| TubeError::Wall { wall: i, source })?;
-                let c = x.iter().fold(Vec3::zeros(), |a, p| a + p) / x.len() as f64;
-                Ok(x.iter()
-                    .map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt())
-                    .sum::<f64>()
-                    / x.len() as f64)
+                Ok(radii_about_centroid(&x).iter().sum::<f64>() / x.len() as f64)
             })
             .collect()
     }
+}
+
+/// Distance of each point from the z-parallel axis through the points' centroid (A).
+pub fn radii_about_centroid(points: &[Vec3]) -> Vec<f64> {
+    let c = points.iter().fold(Vec3::zeros(), |a, p| a + p) / points.len() as f64;
+    points
+        .iter()
+        .map(|p| ((p.x - c.x).powi(2) + (p.y - c.y).powi(2)).sqrt())
+        .collect()
 }
 
 fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {

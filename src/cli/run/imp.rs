@@ -12,11 +12,10 @@ use cntqc::scene::Scene;
 use serde_json::json;
 
 use super::Args;
-use sha2::{Digest, Sha256};
 
 fn sha256_file(path: &Path) -> anyhow::Result<String> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(format!("{:x}", Sha256::digest(&bytes)))
+    Ok(cntqc::calibration::records::sha256_hex(&bytes))
 }
 
 fn git_revision() -> String {
