@@ -85,6 +85,7 @@ pub struct Summary {
     pub total_seconds: f64,
     pub dofs: usize,
     pub intrawall_points: usize,
+    /// Pairs in the vdW lists in use at the relaxed state (built within the skin).
     pub vdw_pairs: usize,
 }
 
@@ -222,6 +223,7 @@ pub fn run_scene(
             .map_err(|e| RunError::Relax(e.into()))?;
     }
     let seconds_per_evaluation = t1.elapsed().as_secs_f64() / reps as f64;
+    let vdw_pairs = state.list_pairs();
     let relaxed_dofs = dofs.clone();
 
     let strains = scene.strains();
@@ -267,7 +269,7 @@ pub fn run_scene(
         total_seconds: started.elapsed().as_secs_f64(),
         dofs: tube.dof_count(),
         intrawall_points: tube.walls().iter().map(|w| w.points().len()).sum(),
-        vdw_pairs: run_pairs(&tube, &relaxed_dofs),
+        vdw_pairs,
     };
     Ok(SceneResult {
         tube,
@@ -277,13 +279,4 @@ pub fn run_scene(
         run,
         summary,
     })
-}
-
-/// Pairs in the vdW lists at the relaxed state.
-fn run_pairs(tube: &Tube, dofs: &[f64]) -> usize {
-    let Ok(mut state) = tube.state() else {
-        return 0;
-    };
-    let _ = tube.energy(dofs, &mut state);
-    state.list_pairs()
 }

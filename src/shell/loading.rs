@@ -223,7 +223,7 @@ pub fn relax_free(
     dofs: &mut [f64],
     options: &RelaxOptions,
 ) -> Result<RelaxReport, LoadError> {
-    let mut obj = TubeObjective::new(tube, std::mem::replace(state, tube.state()?));
+    let mut obj = TubeObjective::new(tube, std::mem::take(state));
     let report = minimize(&mut obj, dofs, None, options);
     *state = obj.state;
     Ok(report?)

@@ -370,7 +370,7 @@ fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
 
 /// The mutable companion of a [`Tube`]: per-wall shift warm starts, the vdW pair lists, and
 /// per-wall energy scale factors (1 unless a wall is weakened, e.g. by sp2 vacancies).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct TubeState {
     pub eta: Vec<Vec<ShiftGuess>>,
     pub vdw: Vec<VdwPair>,
