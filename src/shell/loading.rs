@@ -138,15 +138,13 @@ impl Compression {
             }
         }
         let wall = &tube.walls()[0];
-        let n1 = wall.mesh().columns;
-        let mean_z = |j: usize| {
-            (0..n1)
-                .map(|i| dofs[tube.dof_index(0, i, j, 2)])
-                .sum::<f64>()
-                / n1 as f64
+        let row_z = |j: usize| -> Vec<usize> {
+            (0..wall.mesh().columns)
+                .map(|i| tube.dof_index(0, i, j, 2))
+                .collect()
         };
-        let z_bottom = mean_z(0);
-        let length = mean_z(wall.rows() - 1) - z_bottom;
+        let z_bottom = mean_at(&row_z(0), dofs);
+        let length = mean_at(&row_z(wall.rows() - 1), dofs) - z_bottom;
         let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
         let quarter = |f: f64| -> Vec<usize> {
             tube.walls()
@@ -161,10 +159,8 @@ impl Compression {
         let quarter_rows = [quarter(0.25), quarter(0.75)];
         // The middle half must lie between the clamps; on very short meshes it does not.
         let free_quarters = quarter_rows.iter().flatten().all(|&k| !fixed[k]);
-        let mean =
-            |idx: &[usize], x: &[f64]| idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64;
         let mid_length = if free_quarters {
-            mean(&quarter_rows[1], dofs) - mean(&quarter_rows[0], dofs)
+            mean_at(&quarter_rows[1], dofs) - mean_at(&quarter_rows[0], dofs)
         } else {
             f64::NAN
         };
@@ -206,14 +202,19 @@ impl Compression {
     /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]); NaN when the
     /// quarter rows are clamped (fewer than about 9 control rows).
     pub fn mid_strain(&self, dofs: &[f64]) -> f64 {
-        let mean = |idx: &[usize]| idx.iter().map(|&i| dofs[i]).sum::<f64>() / idx.len() as f64;
-        1.0 - (mean(&self.quarter_rows[1]) - mean(&self.quarter_rows[0])) / self.mid_length
+        1.0 - (mean_at(&self.quarter_rows[1], dofs) - mean_at(&self.quarter_rows[0], dofs))
+            / self.mid_length
     }
 
     /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
     pub fn reaction(&self, grad: &[f64]) -> f64 {
         -self.top_z.iter().map(|&i| grad[i]).sum::<f64>()
     }
+}
+
+/// Mean of `x` over the indices `idx`.
+fn mean_at(idx: &[usize], x: &[f64]) -> f64 {
+    idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64
 }
 
 /// Relax a tube without constraints (free ends or periodic cell); returns the report.

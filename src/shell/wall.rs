@@ -380,10 +380,7 @@ impl Wall {
         for e in 0..self.elements.len() {
             let xe = self.gather(e, dofs);
             for (q, qp) in self.element_points(e).iter().enumerate() {
-                out.push(point_kinematics(qp, &xe).ok_or(ShellError::Degenerate {
-                    element: e,
-                    point: q,
-                })?);
+                out.push(element_point_kinematics(e, q, qp, &xe)?);
             }
         }
         Ok(out)
@@ -578,6 +575,27 @@ pub fn point_kinematics(qp: &QuadraturePoint, xe: &[Vec3; NODES]) -> Option<Poin
     })
 }
 
+fn check_finite(e: usize, xe: &[Vec3; NODES]) -> Result<(), ShellError> {
+    if xe.iter().all(|x| x.iter().all(|v| v.is_finite())) {
+        Ok(())
+    } else {
+        Err(ShellError::NonFinite { element: e })
+    }
+}
+
+/// [`point_kinematics`] with the degenerate case as an error naming the element and point.
+fn element_point_kinematics(
+    e: usize,
+    q: usize,
+    qp: &QuadraturePoint,
+    xe: &[Vec3; NODES],
+) -> Result<PointKinematics, ShellError> {
+    point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
+        element: e,
+        point: q,
+    })
+}
+
 fn evaluate_point(
     wall: &Wall,
     e: usize,
@@ -602,15 +620,10 @@ pub fn compute_element_energy(
     xe: &[Vec3; NODES],
     eta: &mut [ShiftGuess],
 ) -> Result<f64, ShellError> {
-    if !xe.iter().all(|x| x.iter().all(|v| v.is_finite())) {
-        return Err(ShellError::NonFinite { element: e });
-    }
+    check_finite(e, xe)?;
     let mut energy = 0.0;
     for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
-        let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
-            element: e,
-            point: q,
-        })?;
+        let geo = element_point_kinematics(e, q, qp, xe)?;
         energy += qp.weight * evaluate_point(wall, e, q, &geo, eta)?.w;
     }
     Ok(energy)
@@ -625,15 +638,10 @@ pub fn compute_element_energy_gradient_into(
     eta: &mut [ShiftGuess],
     grad: &mut [Vec3; NODES],
 ) -> Result<f64, ShellError> {
-    if !xe.iter().all(|x| x.iter().all(|v| v.is_finite())) {
-        return Err(ShellError::NonFinite { element: e });
-    }
+    check_finite(e, xe)?;
     let mut energy = 0.0;
     for (q, (qp, eta)) in wall.element_points(e).iter().zip(eta).enumerate() {
-        let geo = point_kinematics(qp, xe).ok_or(ShellError::Degenerate {
-            element: e,
-            point: q,
-        })?;
+        let geo = element_point_kinematics(e, q, qp, xe)?;
         let ev = evaluate_point(wall, e, q, &geo, eta)?;
         let w = qp.weight;
         energy += w * ev.w;
