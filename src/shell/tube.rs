@@ -219,19 +219,12 @@ impl Tube {
     /// The global DOFs of coaxial cylinders of the given radii (see [`Wall::cylinder`]), all
     /// with the same axial stretch.
     pub fn cylinders(&self, radii: &[f64], axial_stretch: f64) -> Vec<f64> {
-        self.cylinders_each(radii, &vec![axial_stretch; radii.len()])
-    }
-
-    /// Coaxial cylinders, wall i with radius `radii[i]` and axial stretch `stretches[i]`
-    /// (an open tube starts each wall at its own relaxed length; a periodic tube takes the
-    /// shared period from wall 0).
-    pub fn cylinders_each(&self, radii: &[f64], stretches: &[f64]) -> Vec<f64> {
         let mut dofs = vec![0.0; self.dof_count];
-        for (i, w) in self.walls.iter().enumerate() {
-            let x = w.cylinder(radii[i], stretches[i]);
+        for (i, (w, &r)) in self.walls.iter().zip(radii).enumerate() {
+            let x = w.cylinder(r, axial_stretch);
             let n = 3 * w.control_points();
             dofs[self.offsets[i]..self.offsets[i] + n].copy_from_slice(&x[..n]);
-            if let (Some(t), 0) = (self.period, i) {
+            if let Some(t) = self.period {
                 dofs[t..t + 3].copy_from_slice(&x[n..n + 3]);
             }
         }
