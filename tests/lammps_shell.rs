@@ -15,8 +15,8 @@ use cntqc::scene::run::run_scene;
 use cntqc::scene::Scene;
 use cntqc::shell::loading::relax_free;
 use cntqc::shell::{
-    AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwSettings, Wall, WallMesh,
-    WallPairs,
+    AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwModel, VdwSettings, Wall,
+    WallMesh, WallPairs,
 };
 use std::path::Path;
 
@@ -57,7 +57,9 @@ fn relaxed_dwcnt_spacing_and_vdw_energy_match_lammps_within_2_percent() {
         Some(VdwSettings {
             law,
             pairs: WallPairs::Adjacent,
+            model: VdwModel::Exact,
             quadrature: [3, 3],
+            sample_spacing_a: None,
             skin_a: 1.0,
         }),
     )

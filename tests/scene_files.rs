@@ -108,8 +108,8 @@ fn bad_scenes_name_the_file_and_the_field() {
         ),
         (
             "\"length_a\": 20.0",
-            "\"length_a\": 20.0, \"mesh\": {\"quadrature\": [2, 7]}",
-            &["`mesh.quadrature`", "1 to 4"],
+            "\"length_a\": 20.0, \"mesh\": {\"quadrature\": [2, 17]}",
+            &["`mesh.quadrature`", "1 to 16"],
         ),
         (
             "\"length_a\": 20.0",

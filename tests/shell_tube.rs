@@ -10,8 +10,8 @@ use cntqc::material::EnergyDensity;
 use cntqc::potential::Rebo;
 use cntqc::shell::loading::{compress, relax_free, Compression, StepOptions};
 use cntqc::shell::{
-    AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwSettings, Wall, WallMesh,
-    WallPairs,
+    AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwModel, VdwSettings, Wall,
+    WallMesh, WallPairs,
 };
 use common::Rng;
 
@@ -36,7 +36,9 @@ fn vdw(pairs: WallPairs, q: usize) -> Option<VdwSettings> {
     Some(VdwSettings {
         law: LennardJones::default(),
         pairs,
+        model: VdwModel::Exact,
         quadrature: [q, q],
+        sample_spacing_a: None,
         skin_a: 1.0,
     })
 }

@@ -27,7 +27,10 @@ use crate::shell::loading::{Imperfection, ImperfectionShape};
 use crate::shell::vdw::{
     LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
 };
-use crate::shell::{AxialEnds, RelaxOptions, Tube, VdwSettings, Wall, WallMesh, WallPairs};
+use crate::shell::{
+    AxialEnds, PreconditionerKind, RelaxOptions, Tube, VdwModel, VdwSettings, Wall, WallMesh,
+    WallPairs,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -152,6 +155,9 @@ fn default_r_cut() -> f64 {
 fn default_skin() -> f64 {
     DEFAULT_SKIN
 }
+fn default_vdw_model() -> VdwModel {
+    VdwModel::Exact
+}
 fn default_vdw_quadrature() -> [usize; 2] {
     [3, 3]
 }
@@ -176,9 +182,17 @@ pub struct VdwSpec {
     pub r_cut_a: f64,
     #[serde(default = "default_skin")]
     pub skin_a: f64,
-    /// vdW Gauss points per span, [around, along].
+    /// `exact` (the double integral, the reference) or `local` (flat sheet at the local
+    /// gap, symmetrised: linear cost, see `src/shell/vdw_local.rs`).
+    #[serde(default = "default_vdw_model")]
+    pub model: VdwModel,
+    /// vdW Gauss points per span, [around, along] (exact model).
     #[serde(default = "default_vdw_quadrature")]
     pub quadrature: [usize; 2],
+    /// If given, the exact model samples each wall at most this far apart (A), whatever the
+    /// span length, instead of `quadrature` points per span.
+    #[serde(default)]
+    pub sample_spacing_a: Option<f64>,
 }
 
 impl Default for VdwSpec {
@@ -191,7 +205,9 @@ impl Default for VdwSpec {
             r_on_a: default_r_on(),
             r_cut_a: default_r_cut(),
             skin_a: default_skin(),
+            model: default_vdw_model(),
             quadrature: default_vdw_quadrature(),
+            sample_spacing_a: None,
         }
     }
 }
@@ -281,6 +297,10 @@ pub struct SolverSpec {
     pub memory: usize,
     #[serde(default = "default_halvings")]
     pub max_halvings: usize,
+    /// `none` (L-BFGS from a scaled identity) or `shell` (from the factored linear shell +
+    /// vdW stiffness, refreshed at the start of every load step).
+    #[serde(default)]
+    pub preconditioner: PreconditionerKind,
 }
 
 impl Default for SolverSpec {
@@ -291,6 +311,7 @@ impl Default for SolverSpec {
             max_iterations: default_max_iter(),
             memory: default_memory(),
             max_halvings: default_halvings(),
+            preconditioner: PreconditionerKind::None,
         }
     }
 }
@@ -493,19 +514,30 @@ impl Scene {
             );
         }
         let quadrature = |field: &str, q: [usize; 2]| {
-            if q.iter().all(|&q| (1..=4).contains(&q)) {
+            let max = crate::shell::quadrature::MAX_ORDER;
+            if q.iter().all(|&q| (1..=max).contains(&q)) {
                 Ok(())
             } else {
                 bad(
                     field,
                     format!("{q:?}"),
-                    "Gauss points per span must be 1 to 4",
+                    &format!("Gauss points per span must be 1 to {max}"),
                 )
             }
         };
         quadrature("mesh.quadrature", self.mesh.quadrature)?;
         if let Some(v) = &self.vdw {
             quadrature("vdw.quadrature", v.quadrature)?;
+            if let Some(s) = v.sample_spacing_a {
+                positive("vdw.sample_spacing_a", s)?;
+                if s < 0.1 {
+                    return bad(
+                        "vdw.sample_spacing_a",
+                        s.to_string(),
+                        "below 0.1 A the vdW samples outnumber the atoms many times over; use 0.5-1.5 A",
+                    );
+                }
+            }
             if let Some(eta) = v.eta_ev_a6 {
                 positive("vdw.eta_ev_a6", eta)?;
             }
@@ -633,6 +665,7 @@ impl Scene {
             max_iterations: self.solver.max_iterations,
             gradient_rms_tolerance_ev_per_a: self.solver.relax_tolerance_ev_per_a,
             memory: self.solver.memory,
+            preconditioner: self.solver.preconditioner,
             ..RelaxOptions::default()
         }
     }
@@ -673,7 +706,9 @@ impl Scene {
             (Some(v), Some(law)) => Some(VdwSettings {
                 law: law.map_err(|e| build_err(format!("vdw: {e}")))?,
                 pairs: v.pairs.clone(),
+                model: v.model,
                 quadrature: v.quadrature,
+                sample_spacing_a: v.sample_spacing_a,
                 skin_a: v.skin_a,
             }),
             _ => None,

@@ -9,15 +9,24 @@
 
 pub mod bspline;
 pub mod loading;
+pub mod plbfgs;
+pub mod precond;
 pub mod quadrature;
 pub mod relax;
 pub mod tube;
 pub mod vdw;
+pub mod vdw_local;
 pub mod wall;
 
-pub use relax::{minimize, relax_wall, Objective, RelaxOptions, RelaxReport, Termination};
-pub use tube::{EnergyParts, Tube, TubeError, TubeObjective, TubeState, VdwSettings, WallPairs};
+pub use relax::{
+    minimize, relax_wall, Objective, PreconditionerKind, RelaxOptions, RelaxReport, Termination,
+};
+pub use tube::{
+    EnergyParts, Tube, TubeError, TubeObjective, TubeState, VdwModel, VdwSettings, VdwTerm,
+    WallPairs,
+};
 pub use vdw::{LennardJones, VdwError, VdwPair};
+pub use vdw_local::{LocalVdwPair, SheetPotential};
 pub use wall::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
     compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall, WallMesh,

@@ -2,11 +2,15 @@
 //! (one knot span of the tensor-product surface).
 //!
 //! An n-point rule integrates polynomials of degree 2n - 1 exactly. Nodes and weights on
-//! [-1, 1] are the classical closed forms (Abramowitz & Stegun 25.4.29), mapped to [0, 1].
+//! [-1, 1] are the classical closed forms (Abramowitz & Stegun 25.4.29) for n <= 4 and, up to
+//! [`MAX_ORDER`], the roots of P_n found by Newton's method from the Tricomi estimate
+//! cos(pi (i - 1/4) / (n + 1/2)), with w_i = 2 / ((1 - x_i^2) P_n'(x_i)^2) (A&S 25.4.29 and
+//! 22.16.6), mapped to [0, 1]. Higher orders let a term sample a coarse span finely (the vdW
+//! integrand varies on the 1-2 A scale of the kernel, whatever the span length).
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QuadratureError {
-    #[error("Gauss-Legendre order {0} is not available: choose 1, 2, 3 or 4 points per direction")]
+    #[error("Gauss-Legendre order {0} is not available: choose 1 to 16 points per direction")]
     UnsupportedOrder(usize),
 }
 
@@ -42,7 +46,42 @@ impl Rule2 {
     }
 }
 
-/// The `order`-point Gauss-Legendre rule on [0, 1], order 1..=4.
+/// Highest Gauss-Legendre order offered.
+pub const MAX_ORDER: usize = 16;
+
+/// P_n(x) and P_n'(x) by the three-term recurrence.
+fn legendre(n: usize, x: f64) -> (f64, f64) {
+    let (mut p0, mut p1) = (1.0, x);
+    for k in 2..=n {
+        let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+        p0 = p1;
+        p1 = p2;
+    }
+    (p1, n as f64 * (x * p1 - p0) / (x * x - 1.0))
+}
+
+/// Nodes and weights on [-1, 1] of the n-point rule, n >= 2, by Newton on P_n.
+fn newton_rule(n: usize) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = (1..=n)
+        .map(|i| {
+            let mut x = (std::f64::consts::PI * (i as f64 - 0.25) / (n as f64 + 0.5)).cos();
+            for _ in 0..100 {
+                let (p, dp) = legendre(n, x);
+                let dx = p / dp;
+                x -= dx;
+                if dx.abs() < 1e-16 {
+                    break;
+                }
+            }
+            let dp = legendre(n, x).1;
+            (x, 2.0 / ((1.0 - x * x) * dp * dp))
+        })
+        .collect();
+    out.reverse();
+    out
+}
+
+/// The `order`-point Gauss-Legendre rule on [0, 1], order 1..=[`MAX_ORDER`].
 pub fn gauss_legendre(order: usize) -> Result<Rule1, QuadratureError> {
     // (node, weight) pairs on [-1, 1].
     let on_pm1: Vec<(f64, f64)> = match order {
@@ -68,6 +107,7 @@ pub fn gauss_legendre(order: usize) -> Result<Rule1, QuadratureError> {
                 (outer, w_outer),
             ]
         }
+        n if (5..=MAX_ORDER).contains(&n) => newton_rule(n),
         n => return Err(QuadratureError::UnsupportedOrder(n)),
     };
     Ok(Rule1 {
@@ -103,7 +143,7 @@ mod tests {
 
     #[test]
     fn one_dimensional_rules_are_exact_to_degree_2n_minus_1() {
-        for n in 1..=4 {
+        for n in 1..=MAX_ORDER {
             let r = gauss_legendre(n).unwrap();
             assert_eq!(r.len(), n);
             for p in 0..=(2 * n) {
@@ -115,7 +155,7 @@ mod tests {
                     .sum();
                 let exact = 1.0 / (p as f64 + 1.0);
                 if p < 2 * n {
-                    assert!((q - exact).abs() < 1e-15, "order {n}, degree {p}: {q}");
+                    assert!((q - exact).abs() < 2e-15, "order {n}, degree {p}: {q}");
                 } else {
                     // Degree 2n is the first one the rule misses.
                     assert!((q - exact).abs() > 1e-6, "order {n}, degree {p}");
@@ -148,21 +188,24 @@ mod tests {
 
     #[test]
     fn points_lie_inside_the_span_and_are_symmetric() {
-        for n in 1..=4 {
+        for n in 1..=MAX_ORDER {
             let r = gauss_legendre(n).unwrap();
             for i in 0..n {
                 assert!(r.points[i] > 0.0 && r.points[i] < 1.0);
                 assert!((r.points[i] + r.points[n - 1 - i] - 1.0).abs() < 1e-15);
                 assert!((r.weights[i] - r.weights[n - 1 - i]).abs() < 1e-15);
+                if i > 0 {
+                    assert!(r.points[i] > r.points[i - 1], "order {n}: nodes ascending");
+                }
             }
         }
     }
 
     #[test]
     fn unsupported_orders_name_the_choices() {
-        for n in [0, 5] {
+        for n in [0, MAX_ORDER + 1] {
             let e = gauss_legendre(n).unwrap_err();
-            assert!(e.to_string().contains("choose 1, 2, 3 or 4"));
+            assert!(e.to_string().contains("choose 1 to 16"));
         }
     }
 }

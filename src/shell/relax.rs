@@ -17,6 +17,7 @@ use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 
+use super::plbfgs::{PreconLbfgs, Precondition};
 use super::wall::{compute_wall_energy_gradient_into, ShellError, Wall};
 use crate::material::ShiftGuess;
 
@@ -27,6 +28,27 @@ pub trait Objective {
     fn dof_count(&self) -> usize;
     /// The energy (eV) at `x`; `grad` is OVERWRITTEN with dE/dx (eV/A).
     fn energy_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, Self::Error>;
+    /// An approximate inverse Hessian at `x` over the DOFs not `fixed`, if the objective has
+    /// one ([`PreconditionerKind::Shell`]); `None` means plain L-BFGS.
+    fn preconditioner(
+        &mut self,
+        _x: &[f64],
+        _fixed: Option<&[bool]>,
+    ) -> Option<Result<Box<dyn Precondition>, String>> {
+        None
+    }
+}
+
+/// Which initial inverse Hessian L-BFGS starts from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PreconditionerKind {
+    /// gamma I (argmin's L-BFGS), with the first step scaled to `first_step_a`.
+    #[default]
+    None,
+    /// gamma P^-1, P the linear shell + vdW spring stiffness factored at the start of every
+    /// minimisation ([`super::precond`]).
+    Shell,
 }
 
 /// One wall on its own, with its shift buffer.
@@ -68,6 +90,8 @@ pub struct RelaxOptions {
     pub line_search_width_tolerance: f64,
     /// L-BFGS restarts allowed after line-search failures (see [`relax_wall`]).
     pub max_restarts: usize,
+    #[serde(default)]
+    pub preconditioner: PreconditionerKind,
 }
 
 impl Default for RelaxOptions {
@@ -79,6 +103,7 @@ impl Default for RelaxOptions {
             first_step_a: 0.02,
             line_search_width_tolerance: 0.1,
             max_restarts: 3,
+            preconditioner: PreconditionerKind::None,
         }
     }
 }
@@ -275,6 +300,13 @@ pub fn minimize<O: Objective>(
     let free_dofs = fixed.map_or(dofs.len(), |f| f.iter().filter(|&&f| !f).count());
     // Euclidean tolerance, as argmin's L-BFGS tests it.
     let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
+    let precond = match options.preconditioner {
+        PreconditionerKind::None => None,
+        PreconditionerKind::Shell => match objective.preconditioner(dofs, fixed) {
+            Some(p) => Some(p.map_err(RelaxError::Solver)?),
+            None => None,
+        },
+    };
     let cell = RefCell::new(AdapterState {
         objective,
         cache: None,
@@ -323,22 +355,42 @@ pub fn minimize<O: Objective>(
         }
         previous_norm = gradient_norm;
         let gmax = g.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-        let sigma = (gmax / options.first_step_a).sqrt();
+        // With a preconditioner its inverse sets the step length; without one, the first
+        // step is scaled to move no DOF farther than first_step_a.
+        let sigma = if precond.is_some() {
+            1.0
+        } else {
+            (gmax / options.first_step_a).sqrt()
+        };
         let p0: Vec<f64> = dofs.iter().map(|x| x * sigma).collect();
         // The width tolerance of L-BFGS-B's dcsrch (0.1, Zhu et al. 1997) rather than argmin's
         // 1e-10: an uncertainty interval that fine only buys evaluations at the noise floor.
         let linesearch = MoreThuenteLineSearch::new()
             .with_width_tolerance(options.line_search_width_tolerance)
             .map_err(|e| RelaxError::Solver(e.to_string()))?;
-        let solver = LBFGS::new(linesearch, options.memory)
-            .with_tolerance_grad(tol / sigma)
-            .and_then(|s| s.with_tolerance_cost(0.0))
-            .map_err(|e| RelaxError::Solver(e.to_string()))?;
-        let result = Executor::new(problem(sigma), solver)
-            .configure(|s| s.param(p0).max_iters(options.max_iterations - iterations))
-            .run()
-            .map_err(|e| RelaxError::Solver(e.to_string()))?;
-        let state = result.state();
+        let max_iters = options.max_iterations - iterations;
+        let state = match &precond {
+            Some(pc) => {
+                let solver = PreconLbfgs::new(linesearch, pc.as_ref(), options.memory, tol);
+                Executor::new(problem(sigma), solver)
+                    .configure(|s| s.param(p0).max_iters(max_iters))
+                    .run()
+                    .map_err(|e| RelaxError::Solver(e.to_string()))?
+                    .state
+            }
+            None => {
+                let solver = LBFGS::new(linesearch, options.memory)
+                    .with_tolerance_grad(tol / sigma)
+                    .and_then(|s| s.with_tolerance_cost(0.0))
+                    .map_err(|e| RelaxError::Solver(e.to_string()))?;
+                Executor::new(problem(sigma), solver)
+                    .configure(|s| s.param(p0).max_iters(max_iters))
+                    .run()
+                    .map_err(|e| RelaxError::Solver(e.to_string()))?
+                    .state
+            }
+        };
+        let state = &state;
         iterations += state.get_iter();
         // The last iterate; after a failed line search argmin has dropped it, and the best
         // (lowest-energy) iterate is the last accepted one.

@@ -9,6 +9,7 @@
 //! not modelled yet and contribute zero.
 
 use super::vdw::{LennardJones, VdwError, VdwPair};
+use super::vdw_local::{CylinderPotential, LocalVdwPair};
 use super::wall::{
     compute_wall_energy, compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall,
 };
@@ -39,15 +40,75 @@ impl WallPairs {
     }
 }
 
+/// How the vdW energy between two walls is integrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VdwModel {
+    /// The homogenised double integral over both walls ([`super::vdw`]): the reference.
+    Exact,
+    /// Each point against the facing wall as a flat sheet at the local gap, symmetrised
+    /// ([`super::vdw_local`]): linear in the number of points.
+    Local,
+}
+
 /// The vdW set-up of a tube.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct VdwSettings {
     pub law: LennardJones,
     pub pairs: WallPairs,
-    /// Gauss points per span [around, along] for the vdW sample points.
+    pub model: VdwModel,
+    /// Gauss points per span [around, along] for the vdW sample points (exact model).
     pub quadrature: [usize; 2],
+    /// If set, the exact model's Gauss points per span are chosen per wall so that they are
+    /// at most this far apart (A) in each direction, whatever the span length; `quadrature`
+    /// is then ignored.
+    pub sample_spacing_a: Option<f64>,
     /// Pair-list skin (A).
     pub skin_a: f64,
+}
+
+/// The vdW term of one wall pair in the chosen model, with its state.
+#[derive(Debug, Clone)]
+pub enum VdwTerm {
+    Exact(VdwPair),
+    Local(LocalVdwPair),
+}
+
+impl VdwTerm {
+    fn energy(&mut self, a: &Wall, da: &[f64], b: &Wall, db: &[f64]) -> Result<f64, VdwError> {
+        match self {
+            Self::Exact(p) => p.energy(a, da, b, db),
+            Self::Local(p) => p.energy(a, da, b, db),
+        }
+    }
+    fn energy_gradient_into(
+        &mut self,
+        a: &Wall,
+        da: &[f64],
+        b: &Wall,
+        db: &[f64],
+        ga: &mut [f64],
+        gb: &mut [f64],
+    ) -> Result<f64, VdwError> {
+        match self {
+            Self::Exact(p) => p.energy_gradient_into(a, da, b, db, ga, gb),
+            Self::Local(p) => p.energy_gradient_into(a, da, b, db, ga, gb),
+        }
+    }
+    /// Pair-list builds (exact model; 0 for the local one, which has no lists).
+    pub fn builds(&self) -> usize {
+        match self {
+            Self::Exact(p) => p.builds(),
+            Self::Local(_) => 0,
+        }
+    }
+    /// Point pairs in the current list (exact) or projected points (local).
+    pub fn pairs(&self) -> usize {
+        match self {
+            Self::Exact(p) => p.pairs(),
+            Self::Local(p) => p.points(),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -121,6 +182,9 @@ pub struct Tube {
     dof_count: usize,
     pairs: Vec<(usize, usize)>,
     vdw: Option<VdwSettings>,
+    /// The curved-sheet kernels of the local vdW model, one per pair (built once: the
+    /// tables take a fraction of a second each).
+    kernels: Vec<std::sync::Arc<[CylinderPotential; 2]>>,
 }
 
 impl Tube {
@@ -151,9 +215,30 @@ impl Tube {
         }
         let period = (ends == AxialEnds::Periodic).then_some(n);
         let dof_count = n + if period.is_some() { 3 } else { 0 };
-        let pairs = vdw
-            .as_ref()
-            .map_or_else(Vec::new, |v| v.pairs.pairs(walls.len()));
+        // Walls whose reference radii differ by more than the cutoff never interact (the
+        // walls between them keep them apart): such pairs are not assembled at all.
+        let radii: Vec<f64> = walls
+            .iter()
+            .map(|w| w.density().lattice.circumference() / std::f64::consts::TAU)
+            .collect();
+        let pairs = vdw.as_ref().map_or_else(Vec::new, |v| {
+            v.pairs
+                .pairs(walls.len())
+                .into_iter()
+                .filter(|&(a, b)| (radii[b] - radii[a]).abs() < v.law.r_cut)
+                .collect()
+        });
+        let kernels = match &vdw {
+            Some(v) if v.model == VdwModel::Local => pairs
+                .iter()
+                .map(|&(a, b)| {
+                    LocalVdwPair::kernels(v.law, [radii[a], radii[b]])
+                        .map(std::sync::Arc::new)
+                        .map_err(|source| TubeError::Vdw { a, b, source })
+                })
+                .collect::<Result<_, _>>()?,
+            _ => Vec::new(),
+        };
         Ok(Self {
             walls,
             offsets,
@@ -161,6 +246,7 @@ impl Tube {
             dof_count,
             pairs,
             vdw,
+            kernels,
         })
     }
 
@@ -178,7 +264,8 @@ impl Tube {
     pub fn period_offset(&self) -> Option<usize> {
         self.period
     }
-    /// The interacting wall pairs (i < j).
+    /// The interacting wall pairs (i < j): those of the scene's choice whose reference radii
+    /// differ by less than the vdW cutoff.
     pub fn vdw_pairs(&self) -> &[(usize, usize)] {
         &self.pairs
     }
@@ -239,9 +326,21 @@ impl Tube {
                 .pairs
                 .iter()
                 .map(|&(a, b)| {
-                    VdwPair::new(v.law, v.skin_a)
-                        .map(|p| p.with_quadrature(v.quadrature))
-                        .map_err(|source| TubeError::Vdw { a, b, source })
+                    match v.model {
+                        VdwModel::Exact => VdwPair::new(v.law, v.skin_a).map(|p| {
+                            VdwTerm::Exact(match v.sample_spacing_a {
+                                Some(s) => p.with_sample_spacing(s),
+                                None => p.with_quadrature(v.quadrature),
+                            })
+                        }),
+                        VdwModel::Local => {
+                            let k = self.pairs.iter().position(|&p| p == (a, b)).expect("pair");
+                            Ok(VdwTerm::Local(LocalVdwPair::with_kernels(
+                                self.kernels[k].clone(),
+                            )))
+                        }
+                    }
+                    .map_err(|source| TubeError::Vdw { a, b, source })
                 })
                 .collect::<Result<_, _>>()?,
         };
@@ -366,18 +465,18 @@ fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
 #[derive(Debug, Clone, Default)]
 pub struct TubeState {
     pub eta: Vec<Vec<ShiftGuess>>,
-    pub vdw: Vec<VdwPair>,
+    pub vdw: Vec<VdwTerm>,
     pub scale: Vec<f64>,
 }
 
 impl TubeState {
     /// Pair-list builds so far, summed over the wall pairs.
     pub fn list_builds(&self) -> usize {
-        self.vdw.iter().map(VdwPair::builds).sum()
+        self.vdw.iter().map(VdwTerm::builds).sum()
     }
     /// Pairs in the current lists.
     pub fn list_pairs(&self) -> usize {
-        self.vdw.iter().map(VdwPair::pairs).sum()
+        self.vdw.iter().map(VdwTerm::pairs).sum()
     }
 }
 
@@ -410,5 +509,16 @@ impl super::relax::Objective for TubeObjective<'_> {
         self.last = self.tube.energy_gradient(x, &mut self.state, grad)?;
         self.evaluations += 1;
         Ok(self.last.total())
+    }
+    fn preconditioner(
+        &mut self,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+    ) -> Option<Result<Box<dyn super::plbfgs::Precondition>, String>> {
+        Some(
+            super::precond::ShellPreconditioner::new(self.tube, x, fixed)
+                .map(|p| Box::new(p) as Box<dyn super::plbfgs::Precondition>)
+                .map_err(|e| e.to_string()),
+        )
     }
 }

@@ -212,6 +212,7 @@ pub struct VdwPair {
     lj: LennardJones,
     skin: f64,
     orders: Option<[usize; 2]>,
+    spacing: Option<f64>,
     samplings: Option<[Sampling; 2]>,
     list: Option<PairList>,
     builds: usize,
@@ -225,17 +226,40 @@ impl VdwPair {
             lj,
             skin,
             orders: None,
+            spacing: None,
             samplings: None,
             list: None,
             builds: 0,
         })
     }
 
-    /// Sample both walls with `orders` = [around, along] Gauss points per span (1..=4 each).
+    /// Sample both walls with `orders` = [around, along] Gauss points per span (1..=16 each).
     pub fn with_quadrature(mut self, orders: [usize; 2]) -> Self {
         self.orders = Some(orders);
+        self.spacing = None;
         self.samplings = None;
         self
+    }
+
+    /// Sample each wall with as many Gauss points per span as keep them at most `spacing`
+    /// (A) apart in each direction of the reference sheet: the sample density of the vdW
+    /// integral then no longer depends on the span length of the mesh.
+    pub fn with_sample_spacing(mut self, spacing: f64) -> Self {
+        self.spacing = Some(spacing);
+        self.orders = None;
+        self.samplings = None;
+        self
+    }
+
+    /// The Gauss orders used on wall `w`.
+    pub fn orders_for(&self, w: &Wall) -> [usize; 2] {
+        match (self.spacing, self.orders) {
+            (Some(s), _) => w
+                .spacing()
+                .map(|h| ((h / s).ceil() as usize).clamp(1, super::quadrature::MAX_ORDER)),
+            (None, Some(o)) => o,
+            (None, None) => w.mesh().quadrature,
+        }
     }
 
     pub fn law(&self) -> &LennardJones {
@@ -281,14 +305,14 @@ impl VdwPair {
     fn ensure_samplings(&mut self, a: &Wall, b: &Wall) -> Result<(), VdwError> {
         let fits = |s: &Sampling, w: &Wall| {
             s.value.len() == w.elements().len() * s.points_per_element
-                && s.orders == self.orders.unwrap_or(w.mesh().quadrature)
+                && s.orders == self.orders_for(w)
         };
         match &self.samplings {
             Some([sa, sb]) if fits(sa, a) && fits(sb, b) => {}
             _ => {
                 self.samplings = Some([
-                    a.sampling(self.orders.unwrap_or(a.mesh().quadrature))?,
-                    b.sampling(self.orders.unwrap_or(b.mesh().quadrature))?,
+                    a.sampling(self.orders_for(a))?,
+                    b.sampling(self.orders_for(b))?,
                 ]);
             }
         }

@@ -1,0 +1,381 @@
+//! A fixed sparse preconditioner for the tube's energy: the stiffness of a linear isotropic
+//! Kirchhoff-Love shell on the current geometry for every wall, plus radial springs between
+//! facing points of wall pairs (the vdW curvature), factored once by sparse Cholesky (faer).
+//!
+//! Why: the bending operator of a shell is of fourth order, so the condition number of the
+//! discrete Hessian grows like (L/h)^4 and plain L-BFGS needs very many iterations, above all
+//! near buckling (PERFORMANCE.md). With P close to the Hessian, L-BFGS started from H0 = P^-1
+//! (Packwood et al., J. Chem. Phys. 144 (2016) 164109; ASE's PreconLBFGS) only has to learn
+//! the difference.
+//!
+//! The operator, per quadrature point of weight w (reference area), with the current
+//! tangents x_,a and normal n:
+//!   membrane: w eps^T A eps, eps = (x_,1 . dx_,1, x_,2 . dx_,2, x_,1 . dx_,2 + x_,2 . dx_,1),
+//!     A = Y / (1 - nu^2) [[1, nu, 0], [nu, 1, 0], [0, 0, (1 - nu) / 2]];
+//!   bending: w D (k11^2 + k22^2 + 2 nu k11 k22 + 2 (1 - nu) k12^2), k_ab = n . dx_,ab
+//!     (the variation of the normal dropped: a preconditioner, not the tangent);
+//!   vdW: k (n . (dx_p - dy_q))^2, k = rho_A rho_B Phi''(gap) w, y_q the point of the other
+//!     wall with the same fractional parameters.
+//! Y, nu and D are REBO-II's flat-sheet values measured by the constitutive core (README:
+//! Y_s t = 242.9 N/m, nu = 0.397, D = 1.402 eV); precision is not needed here. Fixed DOFs are
+//! left out of the system; a small multiple of the mean diagonal is added so that rigid-body
+//! modes (free relaxation) keep P positive definite.
+
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use faer::Side;
+
+use super::tube::Tube;
+use super::vdw_local::{surface_point, SheetPotential};
+use super::wall::{point_kinematics, NODES};
+use crate::math::{Mat3, Vec3};
+
+/// REBO-II flat sheet, 242.9 N/m in eV/A^2.
+const YOUNG_2D_EV_PER_A2: f64 = 15.161;
+const POISSON: f64 = 0.397;
+const BENDING_RIGIDITY_EV: f64 = 1.402;
+/// Regularisation, relative to the mean diagonal.
+const REGULARISATION: f64 = 1e-6;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PreconditionerError {
+    #[error("the shell preconditioner is not positive definite ({0}); run without it (solver.preconditioner = \"none\")")]
+    Factorisation(String),
+    #[error("the shell preconditioner could not be built: {0}")]
+    Build(String),
+}
+
+/// The factored preconditioner over the free DOFs of a tube.
+pub struct ShellPreconditioner {
+    /// The global index of each free DOF.
+    free: Vec<usize>,
+    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+}
+
+impl std::fmt::Debug for ShellPreconditioner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShellPreconditioner")
+            .field("free_dofs", &self.free.len())
+            .finish()
+    }
+}
+
+/// Node-level sparse accumulation: for each global node (control point), its sorted
+/// neighbour nodes and one 3x3 block per neighbour.
+struct NodeBlocks {
+    start: Vec<usize>,
+    nbr: Vec<usize>,
+    blocks: Vec<[[f64; 3]; 3]>,
+}
+
+impl NodeBlocks {
+    fn new(adjacency: Vec<Vec<usize>>) -> Self {
+        let mut start = Vec::with_capacity(adjacency.len() + 1);
+        start.push(0);
+        let mut nbr = Vec::new();
+        for mut a in adjacency {
+            a.sort_unstable();
+            a.dedup();
+            nbr.extend_from_slice(&a);
+            start.push(nbr.len());
+        }
+        let blocks = vec![[[0.0; 3]; 3]; nbr.len()];
+        Self { start, nbr, blocks }
+    }
+
+    fn position(&self, i: usize, j: usize) -> usize {
+        let row = &self.nbr[self.start[i]..self.start[i + 1]];
+        self.start[i] + row.binary_search(&j).expect("node pair in the pattern")
+    }
+
+    fn add(&mut self, i: usize, j: usize, s: f64, u: &Vec3, v: &Vec3) {
+        let k = self.position(i, j);
+        let b = &mut self.blocks[k];
+        for (r, br) in b.iter_mut().enumerate() {
+            for (c, bc) in br.iter_mut().enumerate() {
+                *bc += s * u[r] * v[c];
+            }
+        }
+    }
+
+    fn add_block(&mut self, i: usize, j: usize, m: &Mat3) {
+        let k = self.position(i, j);
+        let b = &mut self.blocks[k];
+        for (r, br) in b.iter_mut().enumerate() {
+            for (c, bc) in br.iter_mut().enumerate() {
+                *bc += m[(r, c)];
+            }
+        }
+    }
+}
+
+impl ShellPreconditioner {
+    /// Assemble and factor P at the DOFs `x`, `fixed` DOFs left out.
+    pub fn new(
+        tube: &Tube,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+    ) -> Result<Self, PreconditionerError> {
+        let n = tube.dof_count();
+        // Control points; a periodic tube's period vector T (the last 3 DOFs) is no node.
+        let nodes = tube.period_offset().unwrap_or(n) / 3;
+        let node_of = |w: usize, local: usize| tube.offset(w) / 3 + local;
+        // Facing points for the vdW springs: (wall, element of own wall, qp, other wall).
+        let sheet = tube
+            .vdw()
+            .map(|v| SheetPotential::new(v.law))
+            .transpose()
+            .map_err(|e| PreconditionerError::Build(e.to_string()))?;
+        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nodes];
+        for (w, wall) in tube.walls().iter().enumerate() {
+            for el in wall.elements() {
+                for &a in &el.nodes {
+                    adjacency[node_of(w, a)].extend(el.nodes.iter().map(|&b| node_of(w, b)));
+                }
+            }
+        }
+        let walls = tube.walls();
+        let radius = |w: usize| walls[w].density().lattice.circumference() / std::f64::consts::TAU;
+        let wall_dofs: Vec<Vec<f64>> = (0..walls.len()).map(|i| tube.wall_dofs(i, x)).collect();
+        // (node list, values) of the facing point on b of every quadrature point of a.
+        struct Spring {
+            own: [usize; NODES],
+            own_value: [f64; NODES],
+            other: [usize; NODES],
+            other_value: [f64; NODES],
+            k: f64,
+        }
+        let mut springs: Vec<(usize, usize, Vec<Spring>)> = Vec::new();
+        if let Some(sheet) = &sheet {
+            for &(a, b) in tube.vdw_pairs() {
+                let gap = radius(b) - radius(a);
+                let curvature = sheet.eval(gap).2;
+                if curvature <= 0.0 {
+                    continue;
+                }
+                let (wa, wb) = (&walls[a], &walls[b]);
+                let rho2 = 1.0
+                    / (wa.density().lattice.area_per_atom() * wb.density().lattice.area_per_atom());
+                let f1 = wb.mesh().columns as f64 / wa.mesh().columns as f64;
+                let f2 = wb.mesh().axial_spans as f64 / wa.mesh().axial_spans as f64;
+                let tb = wb.period(&wall_dofs[b]).unwrap_or_else(Vec3::zeros);
+                let mut list = Vec::with_capacity(wa.points().len());
+                for (e, el) in wa.elements().iter().enumerate() {
+                    let own = el.nodes.map(|i| node_of(a, i));
+                    let mut feet: Vec<usize> = Vec::with_capacity(4 * NODES);
+                    for qp in wa.element_points(e) {
+                        let foot = surface_point(
+                            wb,
+                            &wall_dofs[b],
+                            tb,
+                            [qp.theta[0] * f1, qp.theta[1] * f2],
+                        );
+                        let other = foot.nodes.map(|j| node_of(b, j));
+                        feet.extend_from_slice(&other);
+                        list.push(Spring {
+                            own,
+                            own_value: qp.value,
+                            other,
+                            other_value: foot.value,
+                            k: rho2 * curvature * qp.weight,
+                        });
+                    }
+                    feet.sort_unstable();
+                    feet.dedup();
+                    for &i in &own {
+                        adjacency[i].extend_from_slice(&feet);
+                    }
+                    for &j in &feet {
+                        adjacency[j].extend_from_slice(&own);
+                    }
+                }
+                springs.push((a, b, list));
+            }
+        }
+        let mut blocks = NodeBlocks::new(adjacency);
+        // Shell stiffness.
+        let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
+        let a_mat = [
+            [ym, ym * POISSON, 0.0],
+            [ym * POISSON, ym, 0.0],
+            [0.0, 0.0, ym * 0.5 * (1.0 - POISSON)],
+        ];
+        let d = BENDING_RIGIDITY_EV;
+        let d_mat = [
+            [d, d * POISSON, 0.0],
+            [d * POISSON, d, 0.0],
+            [0.0, 0.0, d * 0.5 * (1.0 - POISSON)],
+        ];
+        for (w, wall) in walls.iter().enumerate() {
+            for (e, el) in wall.elements().iter().enumerate() {
+                let xe = wall.gather(e, &wall_dofs[w]);
+                // Element blocks summed over its quadrature points, then added once.
+                let mut local = [[Mat3::zeros(); NODES]; NODES];
+                for qp in wall.element_points(e) {
+                    let Some(geo) = point_kinematics(qp, &xe) else {
+                        return Err(PreconditionerError::Build(format!(
+                            "degenerate surface on wall {w}, element {e}"
+                        )));
+                    };
+                    let [x1, x2] = geo.tangents;
+                    let nn = geo.normal * geo.normal.transpose();
+                    // Membrane rows m_i(k) (3-vectors), A m(k), and bending coefficients.
+                    let m: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
+                        let [g1, g2] = qp.grad[k];
+                        [x1 * g1, x2 * g2, x1 * g2 + x2 * g1]
+                    });
+                    let am: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
+                        std::array::from_fn(|i| {
+                            m[k][0] * a_mat[i][0] + m[k][1] * a_mat[i][1] + m[k][2] * a_mat[i][2]
+                        })
+                    });
+                    let beta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
+                        let [h11, h22, h12] = qp.hess[k];
+                        [h11, h22, 2.0 * h12]
+                    });
+                    let dbeta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
+                        std::array::from_fn(|i| {
+                            (0..3).map(|j| d_mat[i][j] * beta[k][j]).sum::<f64>()
+                        })
+                    });
+                    let wq = qp.weight;
+                    for a in 0..NODES {
+                        for b in 0..NODES {
+                            let mut blk =
+                                nn * (wq * (0..3).map(|i| beta[a][i] * dbeta[b][i]).sum::<f64>());
+                            for i in 0..3 {
+                                blk += (m[a][i] * am[b][i].transpose()) * wq;
+                            }
+                            local[a][b] += blk;
+                        }
+                    }
+                }
+                for a in 0..NODES {
+                    for b in 0..NODES {
+                        blocks.add_block(
+                            node_of(w, el.nodes[a]),
+                            node_of(w, el.nodes[b]),
+                            &local[a][b],
+                        );
+                    }
+                }
+            }
+        }
+        // vdW springs along the radial direction of the facing point pair.
+        for (a, _b, list) in &springs {
+            let wa = &walls[*a];
+            for (p, s) in list.iter().enumerate() {
+                let e = p / wa.points_per_element();
+                let xe = wa.gather(e, &wall_dofs[*a]);
+                let qp = &wa.points()[p];
+                let Some(geo) = point_kinematics(qp, &xe) else {
+                    continue;
+                };
+                let nrm = geo.normal;
+                let both = |i: usize| -> (usize, f64) {
+                    if i < NODES {
+                        (s.own[i], s.own_value[i])
+                    } else {
+                        (s.other[i - NODES], -s.other_value[i - NODES])
+                    }
+                };
+                for i in 0..2 * NODES {
+                    let (ni, vi) = both(i);
+                    for j in 0..2 * NODES {
+                        let (nj, vj) = both(j);
+                        blocks.add(ni, nj, s.k * vi * vj, &nrm, &nrm);
+                    }
+                }
+            }
+        }
+        Self::factor(&blocks, n, nodes, fixed)
+    }
+
+    fn factor(
+        blocks: &NodeBlocks,
+        n: usize,
+        nodes: usize,
+        fixed: Option<&[bool]>,
+    ) -> Result<Self, PreconditionerError> {
+        let is_fixed = |i: usize| fixed.is_some_and(|f| f[i]);
+        let mut free_index = vec![usize::MAX; n];
+        let mut free = Vec::new();
+        for i in 0..n {
+            if !is_fixed(i) {
+                free_index[i] = free.len();
+                free.push(i);
+            }
+        }
+        // Mean diagonal of the free DOFs, for the regularisation.
+        let mut diag_sum = 0.0;
+        for node in 0..nodes {
+            let k = blocks.start[node]
+                + blocks.nbr[blocks.start[node]..blocks.start[node + 1]]
+                    .binary_search(&node)
+                    .expect("every node couples to itself");
+            for d in 0..3 {
+                if !is_fixed(3 * node + d) {
+                    diag_sum += blocks.blocks[k][d][d];
+                }
+            }
+        }
+        let shift = REGULARISATION * diag_sum / free.len().max(1) as f64 + f64::MIN_POSITIVE;
+        // Lower triangle, column by column, free DOFs only (the free index is monotone, so
+        // rows stay sorted).
+        let mut col_ptr = Vec::with_capacity(free.len() + 1);
+        let mut row_idx = Vec::new();
+        let mut values = Vec::new();
+        col_ptr.push(0);
+        for &c in &free {
+            let (node, dc) = (c / 3, c % 3);
+            if c >= 3 * nodes {
+                // A period DOF: the mean diagonal (not coupled here).
+                row_idx.push(free_index[c]);
+                values.push(diag_sum / free.len().max(1) as f64);
+                col_ptr.push(row_idx.len());
+                continue;
+            }
+            for k in blocks.start[node]..blocks.start[node + 1] {
+                let other = blocks.nbr[k];
+                for dr in 0..3 {
+                    let r = 3 * other + dr;
+                    if r < c || is_fixed(r) {
+                        continue;
+                    }
+                    let mut v = blocks.blocks[k][dr][dc];
+                    if r == c {
+                        v += shift;
+                    }
+                    row_idx.push(free_index[r]);
+                    values.push(v);
+                }
+            }
+            col_ptr.push(row_idx.len());
+        }
+        let m = free.len();
+        let symbolic = SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx);
+        let mat = SparseColMat::new(symbolic, values);
+        let llt = mat
+            .as_ref()
+            .sp_cholesky(Side::Lower)
+            .map_err(|e| PreconditionerError::Factorisation(format!("{e:?}")))?;
+        Ok(Self { free, llt })
+    }
+
+    /// Free DOFs of the system.
+    pub fn free_dofs(&self) -> usize {
+        self.free.len()
+    }
+
+    /// P^-1 g on the free DOFs (fixed DOFs of the result are zero).
+    pub fn apply(&self, g: &[f64]) -> Vec<f64> {
+        use faer::linalg::solvers::SolveCore;
+        let mut rhs = faer::Mat::<f64>::from_fn(self.free.len(), 1, |i, _| g[self.free[i]]);
+        self.llt
+            .solve_in_place_with_conj(faer::Conj::No, rhs.as_mut());
+        let mut out = vec![0.0; g.len()];
+        for (i, &k) in self.free.iter().enumerate() {
+            out[k] = rhs[(i, 0)];
+        }
+        out
+    }
+}
