@@ -10,7 +10,8 @@ use cntqc::material::sheet::relaxed_bond_length;
 use cntqc::potential::{default_rebo_path, Rebo};
 use cntqc::scene::Scene;
 use cntqc::shell::loading::relax_free;
-use cntqc::shell::{Tube, TubeState};
+use cntqc::shell::precond::ShellPreconditioner;
+use cntqc::shell::{Tube, TubeState, VdwModel};
 use divan::{black_box, Bencher};
 use std::path::Path;
 
@@ -19,10 +20,18 @@ fn main() {
 }
 
 fn relaxed(vdw: bool) -> (Tube, TubeState, Vec<f64>) {
+    relaxed_with(vdw, None)
+}
+
+/// The DWCNT scene relaxed, vdW on or off, with its vdW model replaced if given.
+fn relaxed_with(vdw: bool, model: Option<VdwModel>) -> (Tube, TubeState, Vec<f64>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dwcnt_compression.json");
     let mut scene = Scene::load(&path).unwrap();
     if !vdw {
         scene.vdw = None;
+    }
+    if let (Some(v), Some(m)) = (scene.vdw.as_mut(), model) {
+        v.model = m;
     }
     let rebo = Rebo::load(&default_rebo_path().unwrap(), scene.potential.cutoff.into()).unwrap();
     let a0 = relaxed_bond_length(&rebo).unwrap();
@@ -62,4 +71,36 @@ fn energy_gradient_after_increment(b: Bencher, vdw: bool) {
         tube.energy_gradient(black_box(s), &mut state, &mut g)
             .unwrap()
     });
+}
+
+/// One evaluation at rest with each vdW model (the intra-wall part is the same).
+#[divan::bench(args = ["exact", "local"])]
+fn energy_gradient_at_rest_by_vdw_model(b: Bencher, model: &str) {
+    let m = if model == "local" {
+        VdwModel::Local
+    } else {
+        VdwModel::Exact
+    };
+    let (tube, mut state, x) = relaxed_with(true, Some(m));
+    let mut g = vec![0.0; x.len()];
+    b.bench_local(|| {
+        tube.energy_gradient(black_box(&x), &mut state, &mut g)
+            .unwrap()
+    });
+}
+
+/// Assembling and factoring the shell preconditioner (done once per load step), and one
+/// application P^-1 g (once or twice per L-BFGS iteration).
+#[divan::bench]
+fn preconditioner_build(b: Bencher) {
+    let (tube, _, x) = relaxed(true);
+    b.bench_local(|| ShellPreconditioner::new(&tube, black_box(&x), None).unwrap());
+}
+
+#[divan::bench]
+fn preconditioner_apply(b: Bencher) {
+    let (tube, _, x) = relaxed(true);
+    let p = ShellPreconditioner::new(&tube, &x, None).unwrap();
+    let g: Vec<f64> = (0..x.len()).map(|i| (i as f64).sin()).collect();
+    b.bench_local(|| p.apply(black_box(&g)));
 }

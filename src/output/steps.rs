@@ -50,6 +50,7 @@ pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
             col_f("gradient_rms_ev_per_a", &|r| r.gradient_rms_ev_per_a),
             col_u("halvings", &|r| r.halvings as u64),
             col_f("wall_time_s", &|r| r.wall_time_s),
+            col_f("preconditioner_s", &|r| r.preconditioner_s),
         ],
     )?;
     Ok(df)

@@ -681,6 +681,7 @@ impl Scene {
                 .imperfection
                 .as_ref()
                 .map(ImperfectionSpec::imperfection),
+            ..crate::shell::loading::StepOptions::default()
         }
     }
 

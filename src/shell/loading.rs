@@ -48,6 +48,15 @@ pub struct StepOptions {
     pub max_halvings: usize,
     /// Seeded imperfection added at the start of every step.
     pub imperfection: Option<Imperfection>,
+    /// A step that needs more L-BFGS iterations than this drops the preconditioner, which
+    /// the next step rebuilds at its own start (a preconditioned step before buckling takes
+    /// 5-8 iterations).
+    #[serde(default = "default_refresh")]
+    pub refresh_preconditioner_after: u64,
+}
+
+fn default_refresh() -> u64 {
+    20
 }
 
 impl Default for StepOptions {
@@ -56,6 +65,7 @@ impl Default for StepOptions {
             relax: RelaxOptions::default(),
             max_halvings: 4,
             imperfection: None,
+            refresh_preconditioner_after: default_refresh(),
         }
     }
 }
@@ -86,6 +96,8 @@ pub struct StepRecord {
     /// Halvings of the increment that led to this state.
     pub halvings: usize,
     pub wall_time_s: f64,
+    /// Of which assembling and factoring the preconditioner (s).
+    pub preconditioner_s: f64,
 }
 
 /// The clamp of a compression run: masks and the reference grip positions.
@@ -363,6 +375,7 @@ pub fn compress(
         gradient_rms_ev_per_a: 0.0,
         halvings: 0,
         wall_time_s: 0.0,
+        preconditioner_s: 0.0,
     };
     observe(&first, &dofs);
     records.push(first);
@@ -428,6 +441,7 @@ pub fn compress(
                 gradient_rms_ev_per_a: report.gradient_rms_ev_per_a,
                 halvings,
                 wall_time_s: start.elapsed().as_secs_f64(),
+                preconditioner_s: report.preconditioner_seconds,
             };
             observe(&record, &trial);
             records.push(record);
@@ -441,6 +455,11 @@ pub fn compress(
             }
             dofs = trial;
             state = trial_state;
+            // A preconditioner that let a step take many iterations no longer matches the
+            // geometry (buckling, large rotations): build a fresh one for the next step.
+            if report.iterations > options.refresh_preconditioner_after {
+                state.preconditioner = None;
+            }
             strain = next;
         }
     }

@@ -341,7 +341,8 @@ impl ShellPreconditioner {
                     if r < c || is_fixed(r) {
                         continue;
                     }
-                    let mut v = blocks.blocks[k][dr][dc];
+                    // K[r, c] = block(other, node)[dr][dc] = block(node, other)[dc][dr].
+                    let mut v = blocks.blocks[k][dc][dr];
                     if r == c {
                         v += shift;
                     }

@@ -34,7 +34,7 @@ pub trait Objective {
         &mut self,
         _x: &[f64],
         _fixed: Option<&[bool]>,
-    ) -> Option<Result<Box<dyn Precondition>, String>> {
+    ) -> Option<Result<std::sync::Arc<dyn Precondition>, String>> {
         None
     }
 }
@@ -134,6 +134,8 @@ pub struct RelaxReport {
     /// Energy-and-gradient passes over the wall (cache hits not counted).
     pub evaluations: usize,
     pub termination: Termination,
+    /// Wall time spent assembling and factoring the preconditioner (s).
+    pub preconditioner_seconds: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -300,6 +302,7 @@ pub fn minimize<O: Objective>(
     let free_dofs = fixed.map_or(dofs.len(), |f| f.iter().filter(|&&f| !f).count());
     // Euclidean tolerance, as argmin's L-BFGS tests it.
     let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
+    let pc_start = std::time::Instant::now();
     let precond = match options.preconditioner {
         PreconditionerKind::None => None,
         PreconditionerKind::Shell => match objective.preconditioner(dofs, fixed) {
@@ -307,6 +310,7 @@ pub fn minimize<O: Objective>(
             None => None,
         },
     };
+    let preconditioner_seconds = pc_start.elapsed().as_secs_f64();
     let cell = RefCell::new(AdapterState {
         objective,
         cache: None,
@@ -418,6 +422,7 @@ pub fn minimize<O: Objective>(
         restarts,
         evaluations: st.evaluations,
         termination,
+        preconditioner_seconds,
     })
 }
 

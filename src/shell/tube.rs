@@ -8,6 +8,7 @@
 //! Energies are split as PHYSICS.md section 6 asks (intra-wall, vdW, bridges); bridges are
 //! not modelled yet and contribute zero.
 
+use super::precond::ShellPreconditioner;
 use super::vdw::{LennardJones, VdwError, VdwPair};
 use super::vdw_local::{CylinderPotential, LocalVdwPair};
 use super::wall::{
@@ -348,6 +349,7 @@ impl Tube {
             eta: self.walls.iter().map(Wall::initial_shifts).collect(),
             vdw,
             scale: vec![1.0; self.walls.len()],
+            preconditioner: None,
         })
     }
 
@@ -467,6 +469,10 @@ pub struct TubeState {
     pub eta: Vec<Vec<ShiftGuess>>,
     pub vdw: Vec<VdwTerm>,
     pub scale: Vec<f64>,
+    /// The factored preconditioner and the fixed-DOF mask it was built for: reused by later
+    /// minimisations with the same mask until the load stepping drops it (it stops helping
+    /// once the geometry has moved far from where it was built). Shared, never copied.
+    pub preconditioner: Option<(std::sync::Arc<ShellPreconditioner>, Vec<bool>)>,
 }
 
 impl TubeState {
@@ -514,10 +520,20 @@ impl super::relax::Objective for TubeObjective<'_> {
         &mut self,
         x: &[f64],
         fixed: Option<&[bool]>,
-    ) -> Option<Result<Box<dyn super::plbfgs::Precondition>, String>> {
+    ) -> Option<Result<std::sync::Arc<dyn super::plbfgs::Precondition>, String>> {
+        let mask = fixed.map_or_else(|| vec![false; x.len()], <[bool]>::to_vec);
+        if let Some((p, m)) = &self.state.preconditioner {
+            if *m == mask {
+                return Some(Ok(p.clone()));
+            }
+        }
         Some(
-            super::precond::ShellPreconditioner::new(self.tube, x, fixed)
-                .map(|p| Box::new(p) as Box<dyn super::plbfgs::Precondition>)
+            ShellPreconditioner::new(self.tube, x, fixed)
+                .map(|p| {
+                    let p = std::sync::Arc::new(p);
+                    self.state.preconditioner = Some((p.clone(), mask));
+                    p as std::sync::Arc<dyn super::plbfgs::Precondition>
+                })
                 .map_err(|e| e.to_string()),
         )
     }
