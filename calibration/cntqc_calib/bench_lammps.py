@@ -305,7 +305,7 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
     mpirun = find_mpirun(p.lmp)
     check_variables(DECKS_DIR / COMPRESSION_DECK, p.variables)
     cmd = [str(mpirun), "-np", str(s.nprocs), str(p.lmp), "-in",
-           str(DECKS_DIR / COMPRESSION_DECK), "-log", "compression.log", "-nocite"]
+           str(DECKS_DIR / COMPRESSION_DECK), "-log", "compression.log", "-nocite", "-nonbuf"]
     for k, v in p.variables.items():
         cmd += ["-var", k, str(v)]
     (work / "command.txt").write_text(" ".join(cmd) + "\n")
@@ -322,7 +322,7 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
     tail: list[str] = []
     with open(work / "screen.txt", "w") as screen:
         for line in proc.stdout:  # rank 0's screen output, line by line as it comes
-            now = time.monotonic() - t0
+            now = time.monotonic() - t0  # -nonbuf: lines come as LAMMPS prints them
             screen.write(line)
             tail = (tail + [line.rstrip()])[-15:]
             tag = line.split(" ", 1)[0]
