@@ -216,3 +216,52 @@ def test_tiny_lammps_run(tmp_path, lmp_info):
     assert w["total"] >= w["free_relaxation"] > 0 and w["loading"] > 0
     again = BL.run_case(case, s, root=tmp_path, quiet=True)
     assert again.cached and again.curve[2]["energy_ev"] == pytest.approx(e[2])
+
+
+FAKE_CNTQC = '''#!{python}
+import hashlib, json, sys
+from pathlib import Path
+args = sys.argv[1:]
+assert args[0] == "run" and "--force" in args and "--quiet" in args
+scene_file = Path(args[1])
+out = Path(args[args.index("--out") + 1])
+scene = json.loads(scene_file.read_text())
+k = 1000.0 / scene["mesh"]["span_a"]
+out.mkdir(parents=True, exist_ok=True)
+n = scene["loading"]["steps"]
+rows = ["step,target_step,load,energy_ev,reaction,converged,iterations,evaluations"]
+for i in range(n + 1):
+    s = scene["loading"]["max_strain"] * i / n
+    rows.append(f"{{i}},{{i}},{{s}},{{0.5 * k * s * s * 60}},{{k * s}},true,3,4")
+(out / "steps.csv").write_text("\\n".join(rows) + "\\n")
+(out / "provenance.json").write_text(json.dumps({{
+    "complete": True, "threads": 2,
+    "scene_sha256": hashlib.sha256(scene_file.read_bytes()).hexdigest(),
+    "summary": {{"dofs": 10, "relaxed_length_a": 60.0}}, "relaxation": {{"evaluations": 7}}}}))
+'''
+
+
+def test_qc_runner_and_cache(tmp_path, monkeypatch):
+    """run_qc with a stand-in binary: outputs read back, cached by key, a new key re-runs."""
+    rb = _load_run_bench()
+    monkeypatch.setenv("CNTQC_CACHE", str(tmp_path / "cache"))
+    fake = tmp_path / "cntqc"
+    fake.write_text(FAKE_CNTQC.format(python=sys.executable))
+    fake.chmod(0o755)
+    cfg = rb.load_config(REPO / "bench" / "settings.json")
+    s = cfg.by_name("dwcnt_span5")
+    scene = rb.scene_for(cfg, s, 1, quick=True)
+    root = tmp_path / "qc"
+    key = M.qc_cache_key(scene, rb.sha256_file(fake), 2)
+    assert rb.load_qc(root, s, 1, key) is None
+    r = rb.run_qc(root, s, 1, scene, fake, "sha", 2, key)
+    assert r.ok and r.meta["complete"] and r.meta["wall_s"] > 0 and r.meta["peak_rss_mb"] > 0
+    st = rb.qc_stats(r)
+    assert st["evaluations_total"] == 7 + 4 * 5 and st["evaluations_max_per_step"] == 4
+    again = rb.load_qc(root, s, 1, key)
+    assert again is not None and again.meta["wall_s"] == r.meta["wall_s"]
+    assert rb.load_qc(root, s, 1, M.qc_cache_key(scene, "other", 2)) is None
+    # a scene the binary rejects: no output of this scene, reported as failed
+    bad = dict(scene, mesh="oops")
+    r2 = rb.run_qc(root, s, 1, bad, fake, "sha", 2, "k2")
+    assert not r2.ok and r2.meta["returncode"] != 0
