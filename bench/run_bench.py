@@ -305,6 +305,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
         lmp_curve = lmp["curve"] if lmp else None
         lmp_buck = M.buckling_strain(lmp_curve) if lmp_curve is not None else None
         lmp_wall = lmp["run"]["wall_s"]["total"] if lmp else None
+        lmp_wall_pre = lammps_wall_to(lmp, lmp_buck)
         for s in [x for x in settings if x.tube == tube]:
             mine = [runs[(s.name, k)] for k in s.seeds if (s.name, k) in runs]
             if not mine:
@@ -368,7 +369,12 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                     "lammps_wall_s": lmp_wall,
                     "speedup_vs_lammps": (lmp_wall / st["wall_s"]) if (lmp_wall and st["wall_s"])
                     else None,
+                    "wall_s_pre_buckling": qc_wall_to(r, lmp_buck),
+                    "lammps_wall_s_pre_buckling": lmp_wall_pre,
                 })
+                row["speedup_pre_buckling"] = (
+                    lmp_wall_pre / row["wall_s_pre_buckling"]
+                    if (lmp_wall_pre and row["wall_s_pre_buckling"]) else None)
                 srows.append(row)
             rows += srows
             ok_rows = [x for x in srows if x.get("err_pre_rel") is not None or x["is_reference"]]
@@ -408,6 +414,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                                               and ref_post["mean"] else None),
                 "speedup_vs_lammps": (lmp_wall / (sum(walls) / len(walls)))
                 if (lmp_wall and walls) else None,
+                "speedup_pre_buckling": _mean([x.get("speedup_pre_buckling") for x in srows]),
                 "eligible": not (s.name == ref_name) and bool(ok_rows)
                 and all(x["complete"] for x in srows) and len(srows) == len(s.seeds),
             }
@@ -428,6 +435,8 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
             "qc_rel_error": chosen["err_pre_rel"] if chosen else None,
             "qc_rel_error_lammps": chosen["err_pre_rel_lammps"] if chosen else None,
             "speedup": (lmp_wall / chosen["wall_s"]) if (chosen and lmp_wall) else None,
+            "speedup_pre_buckling": chosen["speedup_pre_buckling"] if chosen else None,
+            "lammps_wall_s_pre_buckling": lmp_wall_pre,
             "settings_missing": [s.name for s in settings if s.tube == tube
                                  and not any(a["setting"] == s.name for a in tube_aggs)],
         }
@@ -436,6 +445,27 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                 "no reference results" if not ref_runs else
                 f"no complete non-reference setting reached err_pre_rel <= {cfg.max_err}")
     return rows, aggs, tubes
+
+
+def qc_wall_to(run: QcRun, strain: float | None) -> float | None:
+    """cntqc's own time to the last step with load <= strain: the free relaxation
+    (summary.relax_seconds) plus the steps' wall_time_s."""
+    if strain is None or not run.rows:
+        return None
+    relax = (run.provenance.get("summary") or {}).get("relax_seconds")
+    if relax is None or "wall_time_s" not in run.rows[0]:
+        return None
+    return relax + sum(float(r["wall_time_s"]) for r in run.rows
+                       if float(r["load"]) <= strain + M.STRAIN_TOL)
+
+
+def lammps_wall_to(lmp: dict, strain: float | None) -> float | None:
+    """LAMMPS time to the last step with strain <= strain (free relaxation included)."""
+    if strain is None or not lmp:
+        return None
+    rows = M.read_csv_rows(Path(lmp["dir"]) / "curve.csv")
+    return lmp["run"]["wall_s"]["free_relaxation"] + sum(
+        float(r["wall_s"]) for r in rows if float(r["strain"]) <= strain + M.STRAIN_TOL)
 
 
 def _mean(xs):
@@ -467,7 +497,8 @@ ROW_COLUMNS = [
     "post_strain", "post_energy_ev", "post_energy_setting_mean_ev", "post_energy_setting_std_ev",
     "post_energy_ref_mean_ev", "post_energy_ref_std_ev", "post_energy_ref_min_ev",
     "post_energy_ref_max_ev", "post_energy_ref_seeds", "post_energy_lammps_ev",
-    "relaxed_length_a", "lammps_wall_s", "speedup_vs_lammps",
+    "relaxed_length_a", "lammps_wall_s", "speedup_vs_lammps", "wall_s_pre_buckling",
+    "lammps_wall_s_pre_buckling", "speedup_pre_buckling",
 ]
 
 
@@ -530,7 +561,8 @@ def write_pareto(path: Path, aggs: list[dict], tubes: dict, max_err: float) -> N
                         + (f", {sp:.0f}x LAMMPS" if sp else ""), (a["wall_s"], a["err_pre_rel"]),
                         fontsize=8, xytext=(8, -22), textcoords="offset points", color=col,
                         weight="bold", arrowprops={"arrowstyle": "-", "color": col})
-        ax.scatter([], [], color=col, marker="o", label=tube)
+        if pts:
+            ax.scatter([], [], color=col, marker="o", label=tube)
     ax.axhline(max_err, color="k", lw=0.8, ls=":")
     ax.annotate(f"{max_err:.0%} pre-buckling error", (0.01, max_err), fontsize=7,
                 xycoords=("axes fraction", "data"), va="bottom")
@@ -695,6 +727,11 @@ def main(argv=None) -> int:
             "reference reached converged; post_energy_* are energies there (mean, min, max, "
             "population std over seeds)",
             "speedup": "LAMMPS wall_s (total, free relaxation included) / QC wall_s",
+            "speedup_pre_buckling": "the same up to the LAMMPS buckling strain: LAMMPS free "
+            "relaxation + its steps up to that strain, over cntqc's relax_seconds + the "
+            "wall_time_s of its steps up to that strain (cntqc's own timers: no process "
+            "start-up or output); per setting the mean over seeds. Post-buckling LAMMPS steps "
+            "that never reach ftol run into the iteration caps, which dominate its total time",
         },
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")

@@ -160,12 +160,13 @@ def test_analyse_synthetic_runs(tmp_path):
     def qc(name, scale, wall, seed=1, tube="dwcnt"):
         rows = [{"step": i, "target_step": i, "load": s, "energy_ev": scale * e,
                  "reaction": scale * f, "converged": "true", "iterations": 10,
-                 "evaluations": 12} for i, (s, e, f) in
+                 "evaluations": 12, "wall_time_s": wall / 100} for i, (s, e, f) in
                 enumerate(zip(ref.strain, ref.energy_ev, ref.force_ev_per_a))]
         meta = {"wall_s": wall, "complete": True, "returncode": 0, "peak_rss_mb": 10.0,
                 "cpu_s": wall}
         return rb.QcRun(name, tube, seed, tmp_path, meta, rows,
-                        {"summary": {"dofs": 100}, "relaxation": {"evaluations": 50}})
+                        {"summary": {"dofs": 100, "relax_seconds": wall / 10},
+                         "relaxation": {"evaluations": 50}})
 
     sel = [cfg.by_name(n) for n in ("dwcnt_span1.5_q3", "dwcnt_span2.5", "dwcnt_span5")]
     for s in sel:
@@ -173,8 +174,13 @@ def test_analyse_synthetic_runs(tmp_path):
     runs = {("dwcnt_span1.5_q3", 1): qc("dwcnt_span1.5_q3", 1.0, 100.0),
             ("dwcnt_span2.5", 1): qc("dwcnt_span2.5", 1.005, 10.0),
             ("dwcnt_span5", 1): qc("dwcnt_span5", 1.05, 2.0)}
+    with open(tmp_path / "curve.csv", "w") as f:
+        f.write("step,strain,energy_ev,force_ev_per_a,converged,iterations,fmax_ev_per_a,wall_s\n")
+        for i, (s_, e_, f_) in enumerate(zip(ref.strain, ref.energy_ev, ref.force_ev_per_a)):
+            f.write(f"{i},{s_},{e_},{f_},true,5,1e-5,2.0\n")
     lmp = {"dwcnt": {"dir": tmp_path, "curve": ref,
-                     "run": {"wall_s": {"total": 200.0}, "atoms": 1500, "nprocs": 2,
+                     "run": {"wall_s": {"total": 200.0, "free_relaxation": 10.0}, "atoms": 1500,
+                             "nprocs": 2,
                              "length_a": 60.3, "protocol": {"steps": 32, "max_strain": 0.08},
                              "steps_unconverged": 0, "minimiser": {}, "lammps_version": "x",
                              "input_hash": "h", "date": "d"}}}
@@ -183,6 +189,9 @@ def test_analyse_synthetic_runs(tmp_path):
     t = tubes["dwcnt"]
     assert t["chosen_setting"] == "dwcnt_span2.5"  # span5 is faster but 5 % off
     assert t["speedup"] == pytest.approx(20.0)
+    # to the LAMMPS buckling strain 0.05 (21 steps): LAMMPS 10 + 21 * 2 s, QC 1 + 21 * 0.1 s
+    assert t["lammps_wall_s_pre_buckling"] == pytest.approx(52.0)
+    assert t["speedup_pre_buckling"] == pytest.approx(52.0 / 3.1)
     r25 = next(r for r in rows if r["setting"] == "dwcnt_span2.5")
     assert r25["evaluations_total"] == 50 + 12 * 33 and r25["buckling_strain"] == pytest.approx(0.05)
     assert r25["err_pre_rel"] == pytest.approx(r25["err_pre_rel_lammps"])
