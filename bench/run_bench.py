@@ -520,6 +520,8 @@ def write_results(path: Path, rows: list[dict]) -> None:
 
 
 def write_pareto(path: Path, aggs: list[dict], tubes: dict, max_err: float) -> None:
+    """Two panels over the same wall-time axis: err_pre_rel against the QC reference (left) and
+    against LAMMPS (right); one marker per setting, LAMMPS time as a vertical line per tube."""
     try:
         import matplotlib
 
@@ -530,51 +532,63 @@ def write_pareto(path: Path, aggs: list[dict], tubes: dict, max_err: float) -> N
         return
     floor = 1e-5
     colours = {"dwcnt": "tab:blue", "mwcnt10": "tab:red"}
-    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=130)
-    for tube, info in tubes.items():
-        col = colours.get(tube, "tab:gray")
-        pts = [a for a in aggs if a["tube"] == tube and a["wall_s"]]
-        for a in pts:
-            err = a["err_pre_rel"]
-            ref = a["is_reference"]
-            y = floor if (ref or err is None or err < floor) else err
-            marker = "*" if ref else ("o" if a["complete"] else "x")
-            ax.scatter(a["wall_s"], y, color=col, marker=marker, s=70 if ref else 30,
-                       zorder=3, label=None)
-            ax.annotate(a["setting"].removeprefix(tube + "_") + (" (ref)" if ref else ""),
-                        (a["wall_s"], y), fontsize=6, xytext=(3, 3),
-                        textcoords="offset points", color=col)
-        lmp = info.get("lammps")
-        if lmp:
-            ax.axvline(lmp["wall_s"]["total"], color=col, ls="--", lw=1)
-            ax.annotate(f"LAMMPS {tube} ({lmp['atoms']} atoms, np {lmp['nprocs']}): "
-                        f"{lmp['wall_s']['total']:.0f} s", (lmp["wall_s"]["total"], 0.5),
-                        xycoords=("data", "axes fraction"), rotation=90, fontsize=7,
-                        color=col, ha="right", va="center")
-        ch = info.get("chosen_setting")
-        if ch:
-            a = next(x for x in pts if x["setting"] == ch)
-            ax.scatter(a["wall_s"], max(a["err_pre_rel"], floor), s=160, facecolors="none",
-                       edgecolors=col, lw=1.5, zorder=4)
-            sp = info.get("speedup")
-            ax.annotate(f"{ch}\n{a['wall_s']:.1f} s, err {a['err_pre_rel']:.2%}"
-                        + (f", {sp:.0f}x LAMMPS" if sp else ""), (a["wall_s"], a["err_pre_rel"]),
-                        fontsize=8, xytext=(8, -22), textcoords="offset points", color=col,
-                        weight="bold", arrowprops={"arrowstyle": "-", "color": col})
-        if pts:
-            ax.scatter([], [], color=col, marker="o", label=tube)
-    ax.axhline(max_err, color="k", lw=0.8, ls=":")
-    ax.annotate(f"{max_err:.0%} pre-buckling error", (0.01, max_err), fontsize=7,
-                xycoords=("axes fraction", "data"), va="bottom")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("wall time of the whole run, free relaxation included (s)")
-    ax.set_ylabel("err_pre_rel against the refined QC reference\n(RMS, pre-buckling; "
-                  f"reference drawn at {floor:g})")
-    ax.set_title("cntqc bench: run time against pre-buckling energy error "
-                 "(o complete, x incomplete, * reference)", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), dpi=120, sharex=True)
+    panels = [("err_pre_rel", "against the refined QC reference"),
+              ("err_pre_rel_lammps", "against LAMMPS (window: LAMMPS buckling strain)")]
+    for ax, (key, what) in zip(axes, panels):
+        missing = False
+        for tube, info in tubes.items():
+            col = colours.get(tube, "tab:gray")
+            pts = [a for a in aggs if a["tube"] == tube and a["wall_s"]]
+            for a in pts:
+                err, ref = a[key], a["is_reference"] and key == "err_pre_rel"
+                none = err is None
+                missing |= none and not ref
+                y = floor if (ref or none or err < floor) else err
+                marker = "*" if ref else ("s" if none else ("o" if a["complete"] else "x"))
+                ax.scatter(a["wall_s"], y, s=70 if ref else 30, zorder=3, marker=marker,
+                           color="none" if none and not ref else col,
+                           edgecolors=col)
+                tag = " (ref)" if ref else (" (no error)" if none else "")
+                ax.annotate(a["setting"].removeprefix(tube + "_") + tag, (a["wall_s"], y),
+                            fontsize=6, xytext=(3, 3), textcoords="offset points", color=col)
+            lmp = info.get("lammps")
+            if lmp:
+                x = lmp["wall_s"]["total"]
+                ax.axvline(x, color=col, ls="--", lw=1)
+                ax.annotate(f"LAMMPS {tube} ({lmp['atoms']} atoms, np {lmp['nprocs']}): {x:.0f} s",
+                            (x, 0.5), xycoords=("data", "axes fraction"), rotation=90,
+                            fontsize=7, color=col, ha="right", va="center")
+            ch = info.get("chosen_setting")
+            if ch:
+                a = next(x for x in pts if x["setting"] == ch)
+                y = max(a[key], floor) if a[key] is not None else floor
+                ax.scatter(a["wall_s"], y, s=170, facecolors="none", edgecolors=col, lw=1.5,
+                           zorder=4)
+                sp = info.get("speedup")
+                ax.annotate(f"{ch}\n{a['wall_s']:.1f} s"
+                            + (f", {a[key]:.2%}" if a[key] is not None else "")
+                            + (f", {sp:.0f}x LAMMPS" if sp else ""), (a["wall_s"], y),
+                            fontsize=8, xytext=(8, -24), textcoords="offset points", color=col,
+                            weight="bold", arrowprops={"arrowstyle": "-", "color": col})
+            if pts:
+                ax.scatter([], [], color=col, marker="o", label=tube)
+        ax.axhline(max_err, color="k", lw=0.8, ls=":")
+        ax.annotate(f"{max_err:.0%}", (0.01, max_err), fontsize=7,
+                    xycoords=("axes fraction", "data"), va="bottom")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time of the whole run, free relaxation included (s)")
+        ax.set_ylabel(f"{key} (RMS, pre-buckling)")
+        ax.set_title(f"{key}: {what}" + (f"\n(reference and settings without an error drawn "
+                                          f"at {floor:g})" if missing or key == "err_pre_rel"
+                                          else ""), fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle("cntqc bench: run time against pre-buckling energy error "
+                 "(o complete, x incomplete, * reference, open square: no error available)",
+                 fontsize=9)
     fig.tight_layout()
     tmp = Path(path).with_name(f".{Path(path).name}.tmp-{os.getpid()}.png")
     fig.savefig(tmp)
