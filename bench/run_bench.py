@@ -222,11 +222,13 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
     log_file = d.parent / f"seed{seed}.log"
     load0 = os.getloadavg()[0]
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    busy0 = BL.machine_busy_s()
     t0 = time.monotonic()
     with open(log_file, "w") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=REPO)
         _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - t0
+    busy1 = BL.machine_busy_s()
     proc.returncode = rc = os.waitstatus_to_exitcode(status)
     prov_file = d / "provenance.json"
     output_ok = False
@@ -240,6 +242,8 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
         "schema": "cntqc.bench.qc_run.v1",
         "key": key, "setting": s.name, "tube": s.tube, "seed": seed,
         "wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime,
+        "foreign_load_cores": BL.foreign_load(busy0, busy1, usage.ru_utime + usage.ru_stime,
+                                              wall),
         "peak_rss_mb": usage.ru_maxrss / 1024.0,
         "returncode": rc, "output_ok": output_ok, "complete": complete,
         "threads": threads, "binary": str(binary), "binary_sha256": bin_sha,
@@ -278,6 +282,7 @@ def qc_stats(run: QcRun) -> dict:
         "returncode": run.meta.get("returncode"),
         "wall_s": run.meta.get("wall_s"),
         "cpu_s": run.meta.get("cpu_s"),
+        "foreign_load_cores": run.meta.get("foreign_load_cores"),
         "peak_rss_mb": run.meta.get("peak_rss_mb"),
         "threads": prov.get("threads", run.meta.get("threads")),
         "dofs": summ.get("dofs", (prov.get("mesh") or {}).get("dofs")),
@@ -481,14 +486,15 @@ def _lammps_summary(lmp: dict, buck) -> dict:
             "steps_unconverged": run["steps_unconverged"], "buckling_strain": buck,
             "minimiser": run["minimiser"], "lammps_version": run["lammps_version"],
             "input_hash": run["input_hash"], "date": run["date"],
-            "load_average_1min": run.get("load_average_1min")}
+            "load_average_1min": run.get("load_average_1min"),
+            "foreign_load_cores": run.get("foreign_load_cores")}
 
 
 # ---- outputs
 
 ROW_COLUMNS = [
     "setting", "tube", "seed", "is_reference", "complete", "returncode", "threads", "dofs",
-    "wall_s", "cpu_s", "peak_rss_mb", "relax_s", "relax_evaluations", "evaluations_total",
+    "wall_s", "cpu_s", "foreign_load_cores", "peak_rss_mb", "relax_s", "relax_evaluations", "evaluations_total",
     "evaluations_max_per_step", "iterations_total", "steps_recorded", "steps_converged",
     "max_load", "err_pre_rel", "err_pre_points", "err_pre_window_end_strain",
     "err_pre_rel_lammps", "err_pre_lammps_window_end_strain", "err_pre_rel_lammps_common",
@@ -665,6 +671,11 @@ def main(argv=None) -> int:
         except Exception as e:  # noqa: BLE001 - report and go on with the QC side
             log(f"LAMMPS {tube} failed: {e}")
             continue
+        fl = r.run.get("foreign_load_cores")
+        if fl is None or fl > 0.2:
+            log(f"LAMMPS {tube}: timed with {'unknown' if fl is None else f'{fl:.2f}'} cores "
+                "busy with other processes: for a clean timing rerun with --force-lammps on "
+                "a quiet machine")
         lammps[tube] = {"dir": r.dir, "run": r.run,
                         "curve": M.lammps_curve(M.read_csv_rows(r.dir / "curve.csv"))}
 
@@ -684,8 +695,10 @@ def main(argv=None) -> int:
         r = run_qc(root, s, seed, scene, binary, bin_sha, a.threads, key)
         runs[(s.name, seed)] = r
         st = "complete" if r.meta.get("complete") else ("INCOMPLETE" if r.ok else "FAILED")
+        fl = r.meta.get("foreign_load_cores")
         log(f"[{i}/{len(todo)}] {s.name} seed {seed}: {r.meta['wall_s']:.1f} s, "
-            f"{r.meta['peak_rss_mb']:.0f} MB, {st}")
+            f"{r.meta['peak_rss_mb']:.0f} MB, {st}"
+            + (f" (other processes kept {fl:.1f} cores busy)" if fl and fl > 0.2 else ""))
 
     # everything else that is cached for this binary (the report covers all enabled settings)
     report = [s for s in cfg.settings if s.enabled or s in selected]

@@ -101,6 +101,26 @@ CASES = {
 }
 
 
+def machine_busy_s() -> float | None:
+    """CPU seconds the whole machine has spent busy (all cores, /proc/stat), or None."""
+    try:
+        f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = f[3] + (f[4] if len(f) > 4 else 0)
+    return (sum(f[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def foreign_load(busy_start: float | None, busy_end: float | None, own_cpu_s: float,
+                 wall_s: float) -> float | None:
+    """Mean number of cores that other processes kept busy during a run: the machine's busy
+    CPU time over the run minus the run's own, over its wall time. Timings with this above
+    about 0.2 were taken on a shared machine."""
+    if busy_start is None or busy_end is None or wall_s <= 0:
+        return None
+    return max(0.0, (busy_end - busy_start - own_cpu_s) / wall_s)
+
+
 def cache_root() -> Path:
     return Path(os.environ.get("CNTQC_CACHE", Path.home() / ".cache" / "cntqc"))
 
@@ -316,6 +336,7 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     stamps: dict[str, float] = {}
     record_times: list[float] = []
+    busy0 = machine_busy_s()
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, bufsize=1)
@@ -337,6 +358,7 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
                               f"at {now:.1f} s")
     _, status, usage = os.wait4(proc.pid, 0)
     total = time.monotonic() - t0
+    busy1 = machine_busy_s()
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise DeckFailed(f"mpirun -np {s.nprocs} lmp failed (rc={proc.returncode}) in {work}:\n"
@@ -378,6 +400,9 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
         "free_relaxation up to the CNTQC_FREE line (LAMMPS start-up, reading, the free "
         "relaxation), loading the rest (clamping, all strain steps, dumps, exit)",
         "cpu_s": usage.ru_utime + usage.ru_stime,
+        "foreign_load_cores": foreign_load(busy0, busy1, usage.ru_utime + usage.ru_stime, total),
+        "foreign_load_note": "mean number of cores other processes kept busy during the run "
+        "(/proc/stat); above about 0.2 the timing was taken on a shared machine",
         "peak_rss_mb_largest_process": usage.ru_maxrss / 1024.0,
         "lammps_loop_time_s": sum(loops),
         "load_average_1min": {"start": load_start[0], "end": os.getloadavg()[0]},
