@@ -310,7 +310,10 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
         lmp_curve = lmp["curve"] if lmp else None
         lmp_buck = M.buckling_strain(lmp_curve) if lmp_curve is not None else None
         lmp_wall = lmp["run"]["wall_s"]["total"] if lmp else None
-        lmp_wall_pre = lammps_wall_to(lmp, lmp_buck)
+        # the pre-buckling part of the path: up to the LAMMPS buckling strain (all of it if
+        # LAMMPS does not buckle)
+        s_pre = lmp_buck if lmp_buck is not None else (lmp_curve.max_strain if lmp else None)
+        lmp_wall_pre = lammps_wall_to(lmp, s_pre)
         for s in [x for x in settings if x.tube == tube]:
             mine = [runs[(s.name, k)] for k in s.seeds if (s.name, k) in runs]
             if not mine:
@@ -374,7 +377,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                     "lammps_wall_s": lmp_wall,
                     "speedup_vs_lammps": (lmp_wall / st["wall_s"]) if (lmp_wall and st["wall_s"])
                     else None,
-                    "wall_s_pre_buckling": qc_wall_to(r, lmp_buck),
+                    "wall_s_pre_buckling": qc_wall_to(r, s_pre),
                     "lammps_wall_s_pre_buckling": lmp_wall_pre,
                 })
                 row["speedup_pre_buckling"] = (
@@ -754,7 +757,8 @@ def main(argv=None) -> int:
             "reference reached converged; post_energy_* are energies there (mean, min, max, "
             "population std over seeds)",
             "speedup": "LAMMPS wall_s (total, free relaxation included) / QC wall_s",
-            "speedup_pre_buckling": "the same up to the LAMMPS buckling strain: LAMMPS free "
+            "speedup_pre_buckling": "the same up to the LAMMPS buckling strain (the whole path if "
+            "LAMMPS does not buckle): LAMMPS free "
             "relaxation + its steps up to that strain, over cntqc's relax_seconds + the "
             "wall_time_s of its steps up to that strain (cntqc's own timers: no process "
             "start-up or output); per setting the mean over seeds. Post-buckling LAMMPS steps "
