@@ -658,7 +658,11 @@ def main(argv=None) -> int:
     for tube in cfg.tubes:
         steps, max_strain = lammps_path(cfg, tube, a.quick)
         case = BL.CASES[cfg.tubes[tube]["lammps_case"]]
-        settings = BL.Settings(steps=steps, max_strain=max_strain, nprocs=a.threads)
+        spec = cfg.tubes[tube]
+        settings = BL.Settings(steps=steps, max_strain=max_strain, nprocs=a.threads,
+                               max_iter=int(spec.get("lammps_max_iter", BL.MAX_ITER)),
+                               post_drop_max_iter=int(spec.get("lammps_post_drop_max_iter",
+                                                               BL.POST_DROP_MAX_ITER)))
         run_it = tube in tubes_needed and not a.no_lammps
         try:
             if run_it:
