@@ -26,6 +26,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -69,6 +70,11 @@ def sha256_file(path: Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def _stat(path: Path) -> tuple:
+    st = os.stat(path)
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -214,6 +220,9 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
     scene_file = d.parent / f"seed{seed}.scene.json"
     scene_text = json.dumps(scene, indent=1) + "\n"
     write_atomic(scene_file, scene_text)
+    # an older output of the same scene (another binary) must not pass for this run's
+    shutil.rmtree(d, ignore_errors=True)
+    st0 = _stat(binary)
     env = dict(os.environ)
     env["RAYON_NUM_THREADS"] = str(threads)
     env.setdefault("CNTQC_CACHE", str(cache_root()))
@@ -235,9 +244,14 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
     complete = False
     if prov_file.is_file():
         prov = json.loads(prov_file.read_text())
-        # a run of this very scene file (an older DIR survives a run that failed early)
+        # a run of this very scene file; cntqc exits non-zero when it stops early, and then
+        # marks the output incomplete
         output_ok = prov.get("scene_sha256") == hashlib.sha256(scene_text.encode()).hexdigest()
-        complete = output_ok and bool(prov.get("complete"))
+        complete = output_ok and rc == 0 and bool(prov.get("complete"))
+        output_ok = output_ok and (rc == 0 or not prov.get("complete"))
+    if _stat(binary) != st0:
+        log(f"  {binary} changed during the run of {s.name} seed {seed}: not cached")
+        output_ok = False
     meta = {
         "schema": "cntqc.bench.qc_run.v1",
         "key": key, "setting": s.name, "tube": s.tube, "seed": seed,
@@ -257,6 +271,8 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
         tail = log_file.read_text(errors="replace").strip().splitlines()[-5:]
         log(f"  {s.name} seed {seed}: cntqc failed (rc={rc}) without output:\n    "
             + "\n    ".join(tail))
+        if any("built without" in line for line in tail):
+            raise SystemExit(f"error: {binary} cannot run scenes: " + " ".join(tail))
     return _read_qc(s, seed, d, meta)
 
 
@@ -797,8 +813,6 @@ def _cached_lammps(case, settings) -> "BL.BenchRun | None":
     try:
         p = BL.prepare(case, settings, scratch)
     finally:
-        import shutil
-
         shutil.rmtree(scratch, ignore_errors=True)
     d = root / p.hash
     return BL.read_run(d) if (d / "run.json").is_file() else None

@@ -270,6 +270,14 @@ def test_qc_runner_and_cache(tmp_path, monkeypatch):
     again = rb.load_qc(root, s, 1, key)
     assert again is not None and again.meta["wall_s"] == r.meta["wall_s"]
     assert rb.load_qc(root, s, 1, M.qc_cache_key(scene, "other", 2)) is None
+    # a rebuilt binary that cannot run scenes: the older output of the same scene must not
+    # pass for its run, and the sweep stops with the binary's message
+    broken = tmp_path / "cntqc-broken"
+    broken.write_text("#!/bin/sh\necho 'Error: this binary was built without it' >&2\nexit 1\n")
+    broken.chmod(0o755)
+    with pytest.raises(SystemExit, match="built without"):
+        rb.run_qc(root, s, 1, scene, broken, "sha2", 2, "k3")
+    assert rb.load_qc(root, s, 1, key) is None
     # a scene the binary rejects: no output of this scene, reported as failed
     bad = dict(scene, mesh="oops")
     r2 = rb.run_qc(root, s, 1, bad, fake, "sha", 2, "k2")
