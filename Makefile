@@ -26,7 +26,7 @@ export PYTHONPATH := $(CURDIR)/calibration
 SCENE ?= scenes/dwcnt_compression.json
 
 .PHONY: setup venv build calibrate fit table run test test-rust test-physics test-python \
-        fixtures bench fmt lint clean
+        fixtures bench bench-rust fmt lint clean
 
 setup: venv build
 
@@ -79,7 +79,14 @@ test-python: venv
 fixtures: venv
 	$(PY) -m cntqc_calib.fixtures --out tests/fixtures/lammps
 
-bench: venv
+# Run time against error, QC against LAMMPS (bench/README.md): bench/results.csv,
+# bench/summary.json, bench/pareto.png. BENCH_ARGS=--quick: smoke test (about a minute);
+# BENCH_ARGS="--only NAME": one setting; BENCH_ARGS=--force-lammps: fresh LAMMPS timings.
+bench: setup bench-rust
+	$(PY) bench/run_bench.py --threads $(JOBS) $(BENCH_ARGS)
+
+# The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner).
+bench-rust: venv
 	cargo bench --locked --no-default-features
 
 fmt:

@@ -115,6 +115,7 @@ impl ShellPreconditioner {
         x: &[f64],
         fixed: Option<&[bool]>,
     ) -> Result<Self, PreconditionerError> {
+        let t0 = std::time::Instant::now();
         let n = tube.dof_count();
         // Control points; a periodic tube's period vector T (the last 3 DOFs) is no node.
         let nodes = tube.period_offset().unwrap_or(n) / 3;
@@ -192,6 +193,7 @@ impl ShellPreconditioner {
             }
         }
         let mut blocks = NodeBlocks::new(adjacency);
+        let t1 = t0.elapsed().as_secs_f64();
         // Shell stiffness.
         let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
         let a_mat = [
@@ -287,7 +289,17 @@ impl ShellPreconditioner {
                 }
             }
         }
-        Self::factor(&blocks, n, nodes, fixed)
+        let t2 = t0.elapsed().as_secs_f64();
+        let r = Self::factor(&blocks, n, nodes, fixed);
+        if std::env::var_os("CNTQC_PROFILE").is_some() {
+            eprintln!(
+                "preconditioner: pattern {t1:.3} s, assembly {:.3} s, factor {:.3} s, {} node blocks",
+                t2 - t1,
+                t0.elapsed().as_secs_f64() - t2,
+                blocks.nbr.len()
+            );
+        }
+        r
     }
 
     fn factor(
