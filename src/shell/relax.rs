@@ -37,6 +37,8 @@ pub trait Objective {
     ) -> Option<Result<std::sync::Arc<dyn Precondition>, String>> {
         None
     }
+    /// Forget a cached preconditioner, so that the next [`Self::preconditioner`] builds one.
+    fn drop_preconditioner(&mut self) {}
 }
 
 /// Which initial inverse Hessian L-BFGS starts from.
@@ -92,6 +94,14 @@ pub struct RelaxOptions {
     pub max_restarts: usize,
     #[serde(default)]
     pub preconditioner: PreconditionerKind,
+    /// With a preconditioner: rebuild it at the current point after this many iterations
+    /// of one minimisation (a preconditioned step before buckling takes 2-10).
+    #[serde(default = "default_refresh")]
+    pub refresh_preconditioner_after: u64,
+}
+
+fn default_refresh() -> u64 {
+    40
 }
 
 impl Default for RelaxOptions {
@@ -104,6 +114,7 @@ impl Default for RelaxOptions {
             line_search_width_tolerance: 0.1,
             max_restarts: 3,
             preconditioner: PreconditionerKind::None,
+            refresh_preconditioner_after: default_refresh(),
         }
     }
 }
@@ -136,6 +147,8 @@ pub struct RelaxReport {
     pub termination: Termination,
     /// Wall time spent assembling and factoring the preconditioner (s).
     pub preconditioner_seconds: f64,
+    /// Times the preconditioner was rebuilt during this minimisation.
+    pub preconditioner_rebuilds: usize,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -302,15 +315,16 @@ pub fn minimize<O: Objective>(
     let free_dofs = fixed.map_or(dofs.len(), |f| f.iter().filter(|&&f| !f).count());
     // Euclidean tolerance, as argmin's L-BFGS tests it.
     let tol = options.gradient_rms_tolerance_ev_per_a * (free_dofs.max(1) as f64).sqrt();
-    let pc_start = std::time::Instant::now();
-    let precond = match options.preconditioner {
+    let mut pc_start = std::time::Instant::now();
+    let mut precond = match options.preconditioner {
         PreconditionerKind::None => None,
         PreconditionerKind::Shell => match objective.preconditioner(dofs, fixed) {
             Some(p) => Some(p.map_err(RelaxError::Solver)?),
             None => None,
         },
     };
-    let preconditioner_seconds = pc_start.elapsed().as_secs_f64();
+    let mut preconditioner_seconds = pc_start.elapsed().as_secs_f64();
+    let mut rebuilds = 0;
     let cell = RefCell::new(AdapterState {
         objective,
         cache: None,
@@ -372,7 +386,13 @@ pub fn minimize<O: Objective>(
         let linesearch = MoreThuenteLineSearch::new()
             .with_width_tolerance(options.line_search_width_tolerance)
             .map_err(|e| RelaxError::Solver(e.to_string()))?;
-        let max_iters = options.max_iterations - iterations;
+        // A preconditioned run goes in chunks: a minimisation still running after
+        // `refresh_preconditioner_after` iterations has left the geometry P was built for
+        // (buckling), so P is rebuilt where it stands and L-BFGS restarts from there.
+        let max_iters = match &precond {
+            Some(_) => (options.max_iterations - iterations).min(options.refresh_preconditioner_after),
+            None => options.max_iterations - iterations,
+        };
         let state = match &precond {
             Some(pc) => {
                 let solver = PreconLbfgs::new(linesearch, pc.as_ref(), options.memory, tol);
@@ -403,6 +423,22 @@ pub fn minimize<O: Objective>(
             .or(state.get_best_param())
             .ok_or_else(|| RelaxError::Solver("argmin returned no parameter vector".into()))?;
         unscale(p, sigma, fixed, &cell.borrow().anchor, dofs);
+        if precond.is_some()
+            && state.get_termination_reason() == Some(&TerminationReason::MaxItersReached)
+            && iterations < options.max_iterations
+        {
+            pc_start = std::time::Instant::now();
+            let mut st = cell.borrow_mut();
+            st.objective.drop_preconditioner();
+            if let Some(p) = st.objective.preconditioner(dofs, fixed) {
+                precond = Some(p.map_err(RelaxError::Solver)?);
+            }
+            st.cache = None;
+            preconditioner_seconds += pc_start.elapsed().as_secs_f64();
+            rebuilds += 1;
+            last_stop = None;
+            continue;
+        }
         last_stop = match state.get_termination_reason() {
             Some(TerminationReason::SolverConverged) => Some(Termination::Converged),
             Some(TerminationReason::MaxItersReached) => Some(Termination::MaxIterations),
@@ -423,6 +459,7 @@ pub fn minimize<O: Objective>(
         evaluations: st.evaluations,
         termination,
         preconditioner_seconds,
+        preconditioner_rebuilds: rebuilds,
     })
 }
 

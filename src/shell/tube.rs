@@ -516,6 +516,9 @@ impl super::relax::Objective for TubeObjective<'_> {
         self.evaluations += 1;
         Ok(self.last.total())
     }
+    fn drop_preconditioner(&mut self) {
+        self.state.preconditioner = None;
+    }
     fn preconditioner(
         &mut self,
         x: &[f64],
