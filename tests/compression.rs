@@ -77,9 +77,10 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
 #[test]
 fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_within_3_percent() {
     let (mut s, path) = scene("mwcnt10_compression.json");
-    // 6 nm instead of 34: the middle-half stiffness does not depend on the length, and the
-    // test stays near 30 s. The scene's 3 A spans: coarser spans alias the vdW integral
-    // (5 A spans add a spurious 3.5 % to a (45,45)/(50,50) pair).
+    // 6 nm instead of 34: the middle-half stiffness does not depend on the length. The
+    // scene's 5 A spans with the local vdW model (the exact double integral aliases on such
+    // spans: +3.5 % stiffness for a (45,45)/(50,50) pair; the local model has no samples to
+    // alias) and the shell preconditioner.
     s.length_a = 60.0;
     let r = run(&prebuckling(s), &path);
     let (k, km, exact, flat) = report("10-wall 6 nm", &r);

@@ -34,6 +34,11 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// Largest DOF change (A) of the first trial step along a direction; a longer direction is
+/// tried at the step length that moves no DOF farther (past buckling P^-1 g can ask for
+/// moves that break bonds at once, where the line search cannot backtrack).
+pub const MAX_TRIAL_STEP_A: f64 = 0.3;
+
 pub struct PreconLbfgs<'p> {
     linesearch: MoreThuenteLineSearch<Vec<f64>, Vec<f64>, f64>,
     precond: &'p dyn Precondition,
@@ -91,7 +96,8 @@ impl<'p> PreconLbfgs<'p> {
 impl<O> Solver<O, St> for PreconLbfgs<'_>
 where
     O: CostFunction<Param = Vec<f64>, Output = f64>
-        + Gradient<Param = Vec<f64>, Gradient = Vec<f64>>,
+        + Gradient<Param = Vec<f64>, Gradient = Vec<f64>>
+        + Clone,
 {
     fn name(&self) -> &str {
         "preconditioned L-BFGS"
@@ -125,26 +131,42 @@ where
             self.gamma = 1.0;
             d = self.direction(&grad);
         }
+        let dmax = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut alpha = if dmax > MAX_TRIAL_STEP_A {
+            MAX_TRIAL_STEP_A / dmax
+        } else {
+            1.0
+        };
         self.linesearch.search_direction(d);
-        self.linesearch.initial_step_length(1.0)?;
         let inner = problem
             .take_problem()
             .ok_or_else(|| Error::msg("preconditioned L-BFGS: problem missing"))?;
-        let result = Executor::new(inner, self.linesearch.clone())
-            .configure(|c| c.param(param.clone()).gradient(grad.clone()).cost(cost))
-            .ctrlc(false)
-            .run();
-        let mut result = match result {
-            Ok(r) => r,
-            Err(e) => {
-                return Ok((
-                    state.param(param).gradient(grad).cost(cost).terminate_with(
-                        TerminationReason::SolverExit(format!(
-                            "Line search terminated with: '{e}'"
-                        )),
-                    ),
-                    None,
-                ))
+        // A line search that fails (a trial state outside the material's domain is an error,
+        // not a high cost) is tried again from a ten times shorter first step, twice.
+        let mut attempt = 0;
+        let mut result = loop {
+            self.linesearch.initial_step_length(alpha)?;
+            match Executor::new(inner.clone(), self.linesearch.clone())
+                .configure(|c| c.param(param.clone()).gradient(grad.clone()).cost(cost))
+                .ctrlc(false)
+                .run()
+            {
+                Ok(r) => break r,
+                Err(e) if attempt >= 2 => {
+                    problem.problem = Some(inner);
+                    return Ok((
+                        state.param(param).gradient(grad).cost(cost).terminate_with(
+                            TerminationReason::SolverExit(format!(
+                                "Line search terminated with: '{e}'"
+                            )),
+                        ),
+                        None,
+                    ));
+                }
+                Err(_) => {
+                    attempt += 1;
+                    alpha *= 0.1;
+                }
             }
         };
         let x1 = result

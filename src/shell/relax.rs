@@ -182,11 +182,22 @@ struct AdapterState<'o, O> {
 }
 
 /// The objective as an argmin problem in scaled parameters p = sigma x. The mutable state
-/// lives outside: argmin's L-BFGS drops the problem when a line search fails.
+/// lives outside: argmin's L-BFGS drops the problem when a line search fails, and a copy is
+/// cheap (a retry of a failed line search starts from one).
 struct Problem<'a, 'o, O> {
     sigma: f64,
     fixed: Option<&'a [bool]>,
     state: &'a RefCell<AdapterState<'o, O>>,
+}
+
+impl<O> Clone for Problem<'_, '_, O> {
+    fn clone(&self) -> Self {
+        Self {
+            sigma: self.sigma,
+            fixed: self.fixed,
+            state: self.state,
+        }
+    }
 }
 
 impl<O: Objective> Problem<'_, '_, O> {
@@ -390,7 +401,9 @@ pub fn minimize<O: Objective>(
         // `refresh_preconditioner_after` iterations has left the geometry P was built for
         // (buckling), so P is rebuilt where it stands and L-BFGS restarts from there.
         let max_iters = match &precond {
-            Some(_) => (options.max_iterations - iterations).min(options.refresh_preconditioner_after),
+            Some(_) => {
+                (options.max_iterations - iterations).min(options.refresh_preconditioner_after)
+            }
             None => options.max_iterations - iterations,
         };
         let state = match &precond {
