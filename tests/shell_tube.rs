@@ -200,6 +200,7 @@ fn compression_steps_converge_and_the_reaction_is_the_energy_slope() {
         },
         max_halvings: 2,
         imperfection: None,
+        ..StepOptions::default()
     };
     relax_free(&tube, &mut state, &mut x, &opts.relax).unwrap();
     let strains = [0.002, 0.004, 0.006];

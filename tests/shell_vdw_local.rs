@@ -300,7 +300,8 @@ fn local_error(
 #[test]
 fn local_vdw_agrees_with_the_double_integral_on_coaxial_and_deformed_walls() {
     let dw = [(5, 16), (10, 32)];
-    let cases: Vec<(&str, f64, Box<dyn Fn(&Tube, &mut [f64])>, f64)> = vec![
+    type Shape = Box<dyn Fn(&Tube, &mut [f64])>;
+    let cases: Vec<(&str, f64, Shape, f64)> = vec![
         ("relaxed", 1.0, Box::new(|_: &Tube, _: &mut [f64]| {}), 4e-4),
         (
             "compressed 4 %",
@@ -328,7 +329,7 @@ fn local_vdw_agrees_with_the_double_integral_on_coaxial_and_deformed_walls() {
             Box::new(|t: &Tube, x: &mut [f64]| {
                 for w in 0..2 {
                     displace(t, x, w, &|phi, z| {
-                        -1.0 * (-(phi / 0.8).powi(2) - ((z - 12.0) / 4.0).powi(2)).exp()
+                        -(-(phi / 0.8).powi(2) - ((z - 12.0) / 4.0).powi(2)).exp()
                     })
                 }
             }),

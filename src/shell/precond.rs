@@ -251,13 +251,9 @@ impl ShellPreconditioner {
                         }
                     }
                 }
-                for a in 0..NODES {
-                    for b in 0..NODES {
-                        blocks.add_block(
-                            node_of(w, el.nodes[a]),
-                            node_of(w, el.nodes[b]),
-                            &local[a][b],
-                        );
+                for (row, &na) in local.iter().zip(&el.nodes) {
+                    for (blk, &nb) in row.iter().zip(&el.nodes) {
+                        blocks.add_block(node_of(w, na), node_of(w, nb), blk);
                     }
                 }
             }
@@ -311,9 +307,9 @@ impl ShellPreconditioner {
         let is_fixed = |i: usize| fixed.is_some_and(|f| f[i]);
         let mut free_index = vec![usize::MAX; n];
         let mut free = Vec::new();
-        for i in 0..n {
+        for (i, slot) in free_index.iter_mut().enumerate() {
             if !is_fixed(i) {
-                free_index[i] = free.len();
+                *slot = free.len();
                 free.push(i);
             }
         }

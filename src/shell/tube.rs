@@ -68,8 +68,10 @@ pub struct VdwSettings {
     pub skin_a: f64,
 }
 
-/// The vdW term of one wall pair in the chosen model, with its state.
+/// The vdW term of one wall pair in the chosen model, with its state (one per wall pair:
+/// the size difference of the variants does not matter).
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum VdwTerm {
     Exact(VdwPair),
     Local(LocalVdwPair),

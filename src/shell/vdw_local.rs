@@ -486,10 +486,10 @@ impl LocalVdwPair {
                         let mut x = Vec3::zeros();
                         let mut x1 = Vec3::zeros();
                         let mut x2 = Vec3::zeros();
-                        for k in 0..NODES {
-                            x += xe[k] * qp.value[k];
-                            x1 += xe[k] * qp.grad[k][0];
-                            x2 += xe[k] * qp.grad[k][1];
+                        for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
+                            x += xk * *v;
+                            x1 += xk * g[0];
+                            x2 += xk * g[1];
                         }
                         let cross = x1.cross(&x2);
                         let j = cross.norm();
