@@ -1,5 +1,5 @@
 //! Cost of the shell solver's unit of work on the 6 nm (5,5)/(10,10) DWCNT of
-//! `scenes/dwcnt_compression.json` (its mesh and vdW settings): one energy + gradient
+//! `scenes/dwcnt_compression.json` on 2.5 A spans (exact vdW, 2 x 2 points): one energy + gradient
 //! evaluation of the whole tube at rest (warm shifts and pair lists), one right after a
 //! 0.25 % strain increment (every point re-relaxes its shift), and the vdW part alone. The
 //! intra-wall and vdW numbers come from the same run, side by side.
@@ -27,11 +27,15 @@ fn relaxed(vdw: bool) -> (Tube, TubeState, Vec<f64>) {
 fn relaxed_with(vdw: bool, model: Option<VdwModel>) -> (Tube, TubeState, Vec<f64>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dwcnt_compression.json");
     let mut scene = Scene::load(&path).unwrap();
+    // The mesh these numbers have always been measured on (main's scene before the local
+    // model): 2.5 A spans, exact vdW with 2 x 2 points per span, unless `model` says otherwise.
+    scene.mesh.span_a = 2.5;
+    if let Some(v) = scene.vdw.as_mut() {
+        v.model = model.unwrap_or(VdwModel::Exact);
+        v.quadrature = [2, 2];
+    }
     if !vdw {
         scene.vdw = None;
-    }
-    if let (Some(v), Some(m)) = (scene.vdw.as_mut(), model) {
-        v.model = m;
     }
     let rebo = Rebo::load(&default_rebo_path().unwrap(), scene.potential.cutoff.into()).unwrap();
     let a0 = relaxed_bond_length(&rebo).unwrap();

@@ -410,13 +410,13 @@ fn invalid_meshes_are_errors_that_say_why() {
         mesh(2, 3, AxialEnds::Open, 10.0, [2, 2]),
         mesh(8, 0, AxialEnds::Open, 10.0, [2, 2]),
         mesh(8, 3, AxialEnds::Periodic, -1.0, [2, 2]),
-        mesh(8, 3, AxialEnds::Open, 10.0, [5, 2]),
+        mesh(8, 3, AxialEnds::Open, 10.0, [17, 2]),
     ];
     let expect = [
         "at least 3",
         "at least one knot span",
         "must be positive",
-        "choose 1, 2, 3 or 4",
+        "choose 1 to 16",
     ];
     for (m, e) in bad.into_iter().zip(expect) {
         let msg = Wall::new(ed(), m).unwrap_err().to_string();

@@ -133,12 +133,13 @@ def test_settings_file_and_scene_variants():
     for tube, spec in cfg.tubes.items():
         assert spec["reference"] in {s.name for s in cfg.settings if s.enabled}
         assert spec["lammps_case"] in BL.CASES
-    s = cfg.by_name("dwcnt_span5_q4")
+    s = cfg.by_name("dwcnt_span5_exact_q2")
     scene = rb.scene_for(cfg, s, 7, quick=False)
-    assert scene["mesh"]["span_a"] == 5.0 and scene["vdw"]["quadrature"] == [4, 4]
-    assert scene["imperfection"]["seed"] == 7 and scene["name"] == "dwcnt_span5_q4-seed7"
+    assert scene["mesh"]["span_a"] == 5.0 and scene["vdw"]["quadrature"] == [2, 2]
+    assert scene["vdw"]["model"] == "exact" and scene["solver"]["preconditioner"] == "shell"
+    assert scene["imperfection"]["seed"] == 7 and scene["name"] == "dwcnt_span5_exact_q2-seed7"
     assert scene["walls"] == [[5, 5], [10, 10]] and scene["output"]["vtu_every"] == 0
-    base = cfg.by_name("dwcnt_span2.5")
+    base = cfg.by_name("dwcnt_span4_local")
     committed = json.loads((REPO / "scenes" / "dwcnt_compression.json").read_text())
     got = rb.scene_for(cfg, base, 1, quick=False)
     assert {k: v for k, v in got.items() if k not in ("name", "output")} == \
@@ -168,12 +169,12 @@ def test_analyse_synthetic_runs(tmp_path):
                         {"summary": {"dofs": 100, "relax_seconds": wall / 10},
                          "relaxation": {"evaluations": 50}})
 
-    sel = [cfg.by_name(n) for n in ("dwcnt_span1.5_q3", "dwcnt_span2.5", "dwcnt_span5")]
+    sel = [cfg.by_name(n) for n in ("dwcnt_ref_span1.5_exact_q3", "dwcnt_span2.5_exact_q2_plain", "dwcnt_span5_local")]
     for s in sel:
         s.seeds = [1]
-    runs = {("dwcnt_span1.5_q3", 1): qc("dwcnt_span1.5_q3", 1.0, 100.0),
-            ("dwcnt_span2.5", 1): qc("dwcnt_span2.5", 1.005, 10.0),
-            ("dwcnt_span5", 1): qc("dwcnt_span5", 1.05, 2.0)}
+    runs = {("dwcnt_ref_span1.5_exact_q3", 1): qc("dwcnt_ref_span1.5_exact_q3", 1.0, 100.0),
+            ("dwcnt_span2.5_exact_q2_plain", 1): qc("dwcnt_span2.5_exact_q2_plain", 1.005, 10.0),
+            ("dwcnt_span5_local", 1): qc("dwcnt_span5_local", 1.05, 2.0)}
     with open(tmp_path / "curve.csv", "w") as f:
         f.write("step,strain,energy_ev,force_ev_per_a,converged,iterations,fmax_ev_per_a,wall_s\n")
         for i, (s_, e_, f_) in enumerate(zip(ref.strain, ref.energy_ev, ref.force_ev_per_a)):
@@ -187,12 +188,12 @@ def test_analyse_synthetic_runs(tmp_path):
     rows, aggs, tubes = rb.analyse(cfg, runs, lmp, sel)
     assert len(rows) == 3
     t = tubes["dwcnt"]
-    assert t["chosen_setting"] == "dwcnt_span2.5"  # span5 is faster but 5 % off
+    assert t["chosen_setting"] == "dwcnt_span2.5_exact_q2_plain"  # span5 is faster but 5 % off
     assert t["speedup"] == pytest.approx(20.0)
     # to the LAMMPS buckling strain 0.05 (21 steps): LAMMPS 10 + 21 * 2 s, QC 1 + 21 * 0.1 s
     assert t["lammps_wall_s_pre_buckling"] == pytest.approx(52.0)
     assert t["speedup_pre_buckling"] == pytest.approx(52.0 / 3.1)
-    r25 = next(r for r in rows if r["setting"] == "dwcnt_span2.5")
+    r25 = next(r for r in rows if r["setting"] == "dwcnt_span2.5_exact_q2_plain")
     assert r25["evaluations_total"] == 50 + 12 * 33 and r25["buckling_strain"] == pytest.approx(0.05)
     assert r25["err_pre_rel"] == pytest.approx(r25["err_pre_rel_lammps"])
     rb.write_results(tmp_path / "results.csv", rows)
@@ -258,7 +259,7 @@ def test_qc_runner_and_cache(tmp_path, monkeypatch):
     fake.write_text(FAKE_CNTQC.format(python=sys.executable))
     fake.chmod(0o755)
     cfg = rb.load_config(REPO / "bench" / "settings.json")
-    s = cfg.by_name("dwcnt_span5")
+    s = cfg.by_name("dwcnt_span5_local")
     scene = rb.scene_for(cfg, s, 1, quick=True)
     root = tmp_path / "qc"
     key = M.qc_cache_key(scene, rb.sha256_file(fake), 2)

@@ -157,8 +157,15 @@ mod tests {
                 if p < 2 * n {
                     assert!((q - exact).abs() < 2e-15, "order {n}, degree {p}: {q}");
                 } else {
-                    // Degree 2n is the first one the rule misses.
-                    assert!((q - exact).abs() > 1e-6, "order {n}, degree {p}");
+                    // Degree 2n is the first one the rule misses, by the Gauss remainder
+                    // (n!)^4 / ((2n + 1) ((2n)!)^2) on [0, 1] (A&S 25.4.30 with f = x^2n).
+                    let fact = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
+                    let remainder = fact(n).powi(4) / ((2 * n + 1) as f64 * fact(2 * n).powi(2));
+                    let miss = exact - q;
+                    assert!(
+                        (miss - remainder).abs() < 1e-6 * remainder + 4e-16,
+                        "order {n}, degree {p}: missed by {miss:e}, remainder {remainder:e}"
+                    );
                 }
             }
         }
