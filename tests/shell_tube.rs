@@ -4,14 +4,13 @@
 
 mod common;
 
-use cntqc::lattice::{Chirality, ReferenceLattice};
+use cntqc::lattice::Chirality;
 use cntqc::material::tube::relax_tube;
-use cntqc::material::EnergyDensity;
 use cntqc::potential::Rebo;
 use cntqc::shell::loading::{compress, relax_free, Compression, StepOptions};
 use cntqc::shell::{
     AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwModel, VdwSettings, Wall,
-    WallMesh, WallPairs,
+    WallPairs,
 };
 use common::Rng;
 
@@ -20,16 +19,7 @@ fn material() -> &'static (Rebo, f64) {
 }
 
 fn wall(n: u32, columns: usize, spans: usize, ends: AxialEnds, length: f64) -> Wall {
-    let (rebo, a0) = material();
-    let lattice = ReferenceLattice::new(*a0, Chirality::new(n, n));
-    let mesh = WallMesh {
-        columns,
-        axial_spans: spans,
-        ends,
-        length_a: length,
-        quadrature: [2, 2],
-    };
-    Wall::new(EnergyDensity::new(rebo.clone(), lattice), mesh).unwrap()
+    common::armchair_wall(n, columns, spans, ends, length)
 }
 
 fn vdw(pairs: WallPairs, q: usize) -> Option<VdwSettings> {

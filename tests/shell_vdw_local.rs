@@ -7,25 +7,15 @@ mod common;
 
 use cntqc::lattice::{Chirality, ReferenceLattice};
 use cntqc::material::tube::relax_tube;
-use cntqc::material::EnergyDensity;
 use cntqc::math::Vec3;
 use cntqc::shell::vdw_local::project;
 use cntqc::shell::{
-    AxialEnds, LennardJones, SheetPotential, Tube, VdwModel, VdwSettings, Wall, WallMesh, WallPairs,
+    AxialEnds, LennardJones, SheetPotential, Tube, VdwModel, VdwSettings, Wall, WallPairs,
 };
 use common::Rng;
 
 fn wall(n: u32, columns: usize, spans: usize, ends: AxialEnds, length: f64) -> Wall {
-    let (rebo, a0) = common::mtb_g2_material();
-    let lattice = ReferenceLattice::new(*a0, Chirality::new(n, n));
-    let mesh = WallMesh {
-        columns,
-        axial_spans: spans,
-        ends,
-        length_a: length,
-        quadrature: [2, 2],
-    };
-    Wall::new(EnergyDensity::new(rebo.clone(), lattice), mesh).unwrap()
+    common::armchair_wall(n, columns, spans, ends, length)
 }
 
 fn settings(model: VdwModel, spacing: Option<f64>) -> Option<VdwSettings> {

@@ -393,18 +393,7 @@ impl VdwPair {
         ga: &mut [f64],
         gb: &mut [f64],
     ) -> Result<f64, VdwError> {
-        for (w, g, what) in [
-            (a, &*ga, "gradient of wall A"),
-            (b, &*gb, "gradient of wall B"),
-        ] {
-            if g.len() != w.dof_count() {
-                return Err(VdwError::Length {
-                    what,
-                    expected: w.dof_count(),
-                    got: g.len(),
-                });
-            }
-        }
+        check_gradient_lengths(a, ga, b, gb)?;
         let Points {
             xa,
             wa,
@@ -478,6 +467,25 @@ impl VdwPair {
         }
         Ok(e)
     }
+}
+
+/// The gradient buffers of a wall pair must match the walls' DOF counts.
+pub(crate) fn check_gradient_lengths(
+    a: &Wall,
+    ga: &[f64],
+    b: &Wall,
+    gb: &[f64],
+) -> Result<(), VdwError> {
+    for (w, g, what) in [(a, ga, "gradient of wall A"), (b, gb, "gradient of wall B")] {
+        if g.len() != w.dof_count() {
+            return Err(VdwError::Length {
+                what,
+                expected: w.dof_count(),
+                got: g.len(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// What both kernels need of the two walls at given DOFs.

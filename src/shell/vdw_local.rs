@@ -569,18 +569,7 @@ impl LocalVdwPair {
         gb: &mut [f64],
     ) -> Result<f64, VdwError> {
         Self::check(a, b)?;
-        for (w, g, what) in [
-            (a, &*ga, "gradient of wall A"),
-            (b, &*gb, "gradient of wall B"),
-        ] {
-            if g.len() != w.dof_count() {
-                return Err(VdwError::Length {
-                    what,
-                    expected: w.dof_count(),
-                    got: g.len(),
-                });
-            }
-        }
+        super::vdw::check_gradient_lengths(a, ga, b, gb)?;
         self.ensure_feet(a, b);
         let [fa, fb] = &mut self.feet;
         let [ka, kb] = &*self.kernels;

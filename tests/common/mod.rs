@@ -351,3 +351,27 @@ pub fn mtb_g2_material() -> &'static (Rebo, f64) {
         (r, a0)
     })
 }
+
+/// An armchair (n,n) wall of the MTB-G2 relaxed-sheet lattice with 2 x 2 Gauss points.
+pub fn armchair_wall(
+    n: u32,
+    columns: usize,
+    spans: usize,
+    ends: cntqc::shell::AxialEnds,
+    length: f64,
+) -> cntqc::shell::Wall {
+    let (rebo, a0) = mtb_g2_material();
+    let lattice = cntqc::lattice::ReferenceLattice::new(*a0, cntqc::lattice::Chirality::new(n, n));
+    let mesh = cntqc::shell::WallMesh {
+        columns,
+        axial_spans: spans,
+        ends,
+        length_a: length,
+        quadrature: [2, 2],
+    };
+    cntqc::shell::Wall::new(
+        cntqc::material::EnergyDensity::new(rebo.clone(), lattice),
+        mesh,
+    )
+    .unwrap()
+}
