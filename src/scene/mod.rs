@@ -182,8 +182,8 @@ pub struct VdwSpec {
     pub r_cut_a: f64,
     #[serde(default = "default_skin")]
     pub skin_a: f64,
-    /// `exact` (the double integral, the reference) or `local` (flat sheet at the local
-    /// gap, symmetrised: linear cost, see `src/shell/vdw_local.rs`).
+    /// `exact` (the double integral, the reference) or `local` (a sheet of the facing wall's
+    /// curvature at the local gap, symmetrised: linear cost, see `src/shell/vdw_local.rs`).
     #[serde(default = "default_vdw_model")]
     pub model: VdwModel,
     /// vdW Gauss points per span, [around, along] (exact model).
@@ -298,7 +298,8 @@ pub struct SolverSpec {
     #[serde(default = "default_halvings")]
     pub max_halvings: usize,
     /// `none` (L-BFGS from a scaled identity) or `shell` (from the factored linear shell +
-    /// vdW stiffness, refreshed at the start of every load step).
+    /// vdW stiffness, kept across load steps until one needs many iterations, and rebuilt
+    /// in place during long minimisations).
     #[serde(default)]
     pub preconditioner: PreconditionerKind,
 }

@@ -120,7 +120,6 @@ impl ShellPreconditioner {
         // Control points; a periodic tube's period vector T (the last 3 DOFs) is no node.
         let nodes = tube.period_offset().unwrap_or(n) / 3;
         let node_of = |w: usize, local: usize| tube.offset(w) / 3 + local;
-        // Facing points for the vdW springs: (wall, element of own wall, qp, other wall).
         let sheet = tube
             .vdw()
             .map(|v| SheetPotential::new(v.law))
@@ -135,17 +134,19 @@ impl ShellPreconditioner {
             }
         }
         let walls = tube.walls();
-        let radius = |w: usize| walls[w].density().lattice.circumference() / std::f64::consts::TAU;
+        let radius = |w: usize| walls[w].reference_radius();
         let wall_dofs: Vec<Vec<f64>> = (0..walls.len()).map(|i| tube.wall_dofs(i, x)).collect();
-        // (node list, values) of the facing point on b of every quadrature point of a.
+        // One spring per quadrature point of a: its nodes and basis values, those of the facing
+        // point on b, the stiffness, and a's normal there (the spring's direction).
         struct Spring {
             own: [usize; NODES],
             own_value: [f64; NODES],
             other: [usize; NODES],
             other_value: [f64; NODES],
             k: f64,
+            normal: Vec3,
         }
-        let mut springs: Vec<(usize, usize, Vec<Spring>)> = Vec::new();
+        let mut springs: Vec<Spring> = Vec::new();
         if let Some(sheet) = &sheet {
             for &(a, b) in tube.vdw_pairs() {
                 let gap = radius(b) - radius(a);
@@ -159,11 +160,14 @@ impl ShellPreconditioner {
                 let f1 = wb.mesh().columns as f64 / wa.mesh().columns as f64;
                 let f2 = wb.mesh().axial_spans as f64 / wa.mesh().axial_spans as f64;
                 let tb = wb.period(&wall_dofs[b]).unwrap_or_else(Vec3::zeros);
-                let mut list = Vec::with_capacity(wa.points().len());
                 for (e, el) in wa.elements().iter().enumerate() {
                     let own = el.nodes.map(|i| node_of(a, i));
+                    let xe = wa.gather(e, &wall_dofs[a]);
                     let mut feet: Vec<usize> = Vec::with_capacity(4 * NODES);
                     for qp in wa.element_points(e) {
+                        let Some(geo) = point_kinematics(qp, &xe) else {
+                            continue;
+                        };
                         let foot = surface_point(
                             wb,
                             &wall_dofs[b],
@@ -172,12 +176,13 @@ impl ShellPreconditioner {
                         );
                         let other = foot.nodes.map(|j| node_of(b, j));
                         feet.extend_from_slice(&other);
-                        list.push(Spring {
+                        springs.push(Spring {
                             own,
                             own_value: qp.value,
                             other,
                             other_value: foot.value,
                             k: rho2 * curvature * qp.weight,
+                            normal: geo.normal,
                         });
                     }
                     feet.sort_unstable();
@@ -189,7 +194,6 @@ impl ShellPreconditioner {
                         adjacency[j].extend_from_slice(&own);
                     }
                 }
-                springs.push((a, b, list));
             }
         }
         let mut blocks = NodeBlocks::new(adjacency);
@@ -258,30 +262,20 @@ impl ShellPreconditioner {
                 }
             }
         }
-        // vdW springs along the radial direction of the facing point pair.
-        for (a, _b, list) in &springs {
-            let wa = &walls[*a];
-            for (p, s) in list.iter().enumerate() {
-                let e = p / wa.points_per_element();
-                let xe = wa.gather(e, &wall_dofs[*a]);
-                let qp = &wa.points()[p];
-                let Some(geo) = point_kinematics(qp, &xe) else {
-                    continue;
-                };
-                let nrm = geo.normal;
-                let both = |i: usize| -> (usize, f64) {
-                    if i < NODES {
-                        (s.own[i], s.own_value[i])
-                    } else {
-                        (s.other[i - NODES], -s.other_value[i - NODES])
-                    }
-                };
-                for i in 0..2 * NODES {
-                    let (ni, vi) = both(i);
-                    for j in 0..2 * NODES {
-                        let (nj, vj) = both(j);
-                        blocks.add(ni, nj, s.k * vi * vj, &nrm, &nrm);
-                    }
+        // vdW springs k (n . (dx_p - dy_q))^2 along a's normal.
+        for s in &springs {
+            let both = |i: usize| -> (usize, f64) {
+                if i < NODES {
+                    (s.own[i], s.own_value[i])
+                } else {
+                    (s.other[i - NODES], -s.other_value[i - NODES])
+                }
+            };
+            for i in 0..2 * NODES {
+                let (ni, vi) = both(i);
+                for j in 0..2 * NODES {
+                    let (nj, vj) = both(j);
+                    blocks.add(ni, nj, s.k * vi * vj, &s.normal, &s.normal);
                 }
             }
         }

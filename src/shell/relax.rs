@@ -48,8 +48,9 @@ pub enum PreconditionerKind {
     /// gamma I (argmin's L-BFGS), with the first step scaled to `first_step_a`.
     #[default]
     None,
-    /// gamma P^-1, P the linear shell + vdW spring stiffness factored at the start of every
-    /// minimisation ([`super::precond`]).
+    /// gamma P^-1, P the linear shell + vdW spring stiffness ([`super::precond`]), taken from
+    /// the objective (which may reuse one built before) and rebuilt every
+    /// `refresh_preconditioner_after` iterations.
     Shell,
 }
 
@@ -446,7 +447,6 @@ pub fn minimize<O: Objective>(
             if let Some(p) = st.objective.preconditioner(dofs, fixed) {
                 precond = Some(p.map_err(RelaxError::Solver)?);
             }
-            st.cache = None;
             preconditioner_seconds += pc_start.elapsed().as_secs_f64();
             rebuilds += 1;
             last_stop = None;

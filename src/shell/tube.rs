@@ -47,8 +47,8 @@ impl WallPairs {
 pub enum VdwModel {
     /// The homogenised double integral over both walls ([`super::vdw`]): the reference.
     Exact,
-    /// Each point against the facing wall as a flat sheet at the local gap, symmetrised
-    /// ([`super::vdw_local`]): linear in the number of points.
+    /// Each point against the facing wall as a sheet of that wall's reference curvature at
+    /// the local gap, symmetrised ([`super::vdw_local`]): linear in the number of points.
     Local,
 }
 
@@ -220,10 +220,7 @@ impl Tube {
         let dof_count = n + if period.is_some() { 3 } else { 0 };
         // Walls whose reference radii differ by more than the cutoff never interact (the
         // walls between them keep them apart): such pairs are not assembled at all.
-        let radii: Vec<f64> = walls
-            .iter()
-            .map(|w| w.density().lattice.circumference() / std::f64::consts::TAU)
-            .collect();
+        let radii: Vec<f64> = walls.iter().map(Wall::reference_radius).collect();
         let pairs = vdw.as_ref().map_or_else(Vec::new, |v| {
             v.pairs
                 .pairs(walls.len())
@@ -328,7 +325,8 @@ impl Tube {
             Some(v) => self
                 .pairs
                 .iter()
-                .map(|&(a, b)| {
+                .enumerate()
+                .map(|(k, &(a, b))| {
                     match v.model {
                         VdwModel::Exact => VdwPair::new(v.law, v.skin_a).map(|p| {
                             VdwTerm::Exact(match v.sample_spacing_a {
@@ -336,12 +334,9 @@ impl Tube {
                                 None => p.with_quadrature(v.quadrature),
                             })
                         }),
-                        VdwModel::Local => {
-                            let k = self.pairs.iter().position(|&p| p == (a, b)).expect("pair");
-                            Ok(VdwTerm::Local(LocalVdwPair::with_kernels(
-                                self.kernels[k].clone(),
-                            )))
-                        }
+                        VdwModel::Local => Ok(VdwTerm::Local(LocalVdwPair::with_kernels(
+                            self.kernels[k].clone(),
+                        ))),
                     }
                     .map_err(|source| TubeError::Vdw { a, b, source })
                 })

@@ -406,13 +406,6 @@ struct PointTerm {
 }
 
 impl LocalVdwPair {
-    /// The pair of walls with reference radii `radii` = [R_A, R_B] (A).
-    pub fn new(lj: LennardJones, radii: [f64; 2]) -> Result<Self, VdwError> {
-        Ok(Self::with_kernels(std::sync::Arc::new(Self::kernels(
-            lj, radii,
-        )?)))
-    }
-
     /// The kernels of a pair with reference radii [R_A, R_B]: A's points see B's cylinder,
     /// B's points A's.
     pub fn kernels(lj: LennardJones, radii: [f64; 2]) -> Result<[CylinderPotential; 2], VdwError> {
@@ -434,11 +427,6 @@ impl LocalVdwPair {
     /// Quadrature points of both walls (the samples of this model).
     pub fn points(&self) -> usize {
         self.feet[0].len() + self.feet[1].len()
-    }
-
-    /// The foot points of the last evaluation, A's points on B and B's on A.
-    pub fn feet(&self) -> &[Vec<[f64; 2]>; 2] {
-        &self.feet
     }
 
     /// Foot-point guesses for `own` points projected onto `other`: the point with the same

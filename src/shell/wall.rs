@@ -263,6 +263,10 @@ impl Wall {
     pub fn period_offset(&self) -> Option<usize> {
         (self.mesh.ends == AxialEnds::Periodic).then(|| 3 * self.control_points())
     }
+    /// Radius of the unstrained rolled-up sheet, |C_h| / (2 pi) (A).
+    pub fn reference_radius(&self) -> f64 {
+        self.density.lattice.circumference() / std::f64::consts::TAU
+    }
     /// Reference area |C_h| L (A^2).
     pub fn reference_area(&self) -> f64 {
         self.density.lattice.circumference() * self.mesh.length_a
