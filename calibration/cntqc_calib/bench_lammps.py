@@ -51,7 +51,7 @@ from .fixtures_compression import COMPRESSION_DECK, _check_slabs
 from .decks import check_variables
 from .fixtures_lmp import DECKS_DIR, DeckFailed, read_logged_deck
 from .fixtures_multiwall import coaxial_tube
-from .lammps import find_lmp, lammps_info, sha256
+from .lammps import find_lmp, first_executable, lammps_info, sha256
 from .potential import potential_file
 from .vdw_table import TaperedLJ, write_table
 
@@ -130,12 +130,9 @@ def find_mpirun(lmp: Path) -> Path:
     env = os.environ.get("CNTQC_MPIRUN")
     cands = [Path(env)] if env else []
     cands.append(Path(lmp).parent / "mpirun")
-    w = shutil.which("mpirun")
-    if w:
-        cands.append(Path(w))
-    for c in cands:
-        if c.is_file() and os.access(c, os.X_OK):
-            return c
+    found = first_executable(cands, "mpirun")
+    if found:
+        return found
     raise FileNotFoundError(f"mpirun not found (looked at $CNTQC_MPIRUN, next to {lmp}, on "
                             "PATH). Fix: `make venv` installs lammps[mpi] with mpich's mpirun")
 

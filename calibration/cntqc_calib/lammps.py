@@ -14,17 +14,23 @@ class LammpsNotFound(RuntimeError):
     pass
 
 
+def first_executable(candidates: list[Path], name: str) -> Path | None:
+    """The first of `candidates`, then `name` on PATH, that is an executable file."""
+    which = shutil.which(name)
+    for c in [*candidates, *([Path(which)] if which else [])]:
+        if c.is_file() and os.access(c, os.X_OK):
+            return c
+    return None
+
+
 def find_lmp() -> Path:
     """The `lmp` executable: $CNTQC_LMP, else `lmp` next to this Python, else on PATH."""
     env = os.environ.get("CNTQC_LMP")
     candidates = [Path(env)] if env else []
     candidates.append(Path(os.sys.executable).parent / "lmp")
-    which = shutil.which("lmp")
-    if which:
-        candidates.append(Path(which))
-    for c in candidates:
-        if c.is_file() and os.access(c, os.X_OK):
-            return c
+    found = first_executable(candidates, "lmp")
+    if found:
+        return found
     raise LammpsNotFound(
         "LAMMPS executable `lmp` not found (looked at $CNTQC_LMP, next to "
         f"{os.sys.executable}, and on PATH). Fix: run `make venv`, which installs the pinned "
