@@ -43,6 +43,7 @@ import resource
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -151,6 +152,9 @@ class Settings:
     post_drop_max_iter: int = POST_DROP_MAX_ITER
     perturbation_a: float = 0.0
     slab_a: float = SLAB_A
+    #: Seeded random nudge of the free atoms at every step (A per component; 0: none).
+    nudge_a: float = 0.0
+    nudge_seed: int = 1
 
     @property
     def strain_step(self) -> float:
@@ -173,14 +177,21 @@ class Settings:
             "post_drop_max_iterations; such steps may end unconverged (MTB-G2's step cutoff)",
             "affine_guess": True,
             "perturbation_a": self.perturbation_a,
+            "nudge_a": self.nudge_a,
+            "nudge_seed": self.nudge_seed,
+            "nudge_note": "every loading step, after the affine guess: each free atom moved by "
+            "a uniform random amount in [-nudge_a, nudge_a] per component (displace_atoms random, "
+            "seed nudge_seed * 1000 + step, independent of the process count)",
             "neighbor_skin_a": NEIGHBOR_SKIN_A,
         }
 
 
-def deck_variables(case: Case, s: Settings, n_walls: int) -> dict:
-    """The deck's -var values; file names are relative to the run directory."""
+def deck_variables(case: Case, s: Settings, n_walls: int, extra_types: int = 0) -> dict:
+    """The deck's -var values; file names are relative to the run directory. `extra_types`:
+    atom types after the walls with REBO-II only (the sp3 bridge atoms of `fig4_lammps`)."""
     return {
         "data": "tube.data", "potential": "CH.mtb-g2.rebo", "n_walls": n_walls,
+        "extra_types": extra_types, "nudge_a": s.nudge_a, "nudge_seed": s.nudge_seed,
         "vdw": int(n_walls > 1), "table_file": "vdw.table", "table_points": TABLE_POINTS,
         "vdw_cut": repr(TaperedLJ().r_cut_a), "slab_a": s.slab_a,
         "strain_step": repr(s.strain_step), "max_strain": repr(s.max_strain),
@@ -220,19 +231,24 @@ class Prepared:
     potential_sha256: str
 
 
-def prepare(case: Case, s: Settings, scratch: Path) -> Prepared:
-    """Build the inputs in memory (data file, MTB-G2 potential, pair table) and hash them."""
+def prepare(case: Case, s: Settings, scratch: Path, structure=None) -> Prepared:
+    """Build the inputs in memory (data file, MTB-G2 potential, pair table) and hash them.
+
+    `structure` replaces the plain open coaxial tube of `case`: anything with `positions`,
+    `n_walls`, `extra_types` (REBO-only atom types after the walls) and `write_data(path)`,
+    e.g. the bridged tube of `fig4_lammps`."""
     info = lammps_info(find_lmp())
     scratch = Path(scratch)
     scratch.mkdir(parents=True, exist_ok=True)
-    tube = coaxial_tube(case.walls, case.periods, A0_A, periodic=False)
+    tube = structure if structure is not None else coaxial_tube(case.walls, case.periods, A0_A,
+                                                                periodic=False)
     data = tube.write_data(scratch / "tube.data")
     pot = potential_file("mtb-g2", scratch)
     files = {"tube.data": data.read_bytes(), "CH.mtb-g2.rebo": pot.path.read_bytes()}
     if tube.n_walls > 1:
         table = write_table(scratch / "vdw.table", TaperedLJ(), TABLE_POINTS, TABLE_R_MIN_A)
         files["vdw.table"] = table.path.read_bytes()
-    variables = deck_variables(case, s, tube.n_walls)
+    variables = deck_variables(case, s, tube.n_walls, getattr(tube, "extra_types", 0))
     deck_text = (DECKS_DIR / COMPRESSION_DECK).read_text()
     h = input_hash(deck_text, files, variables, s.nprocs, info.version)
     return Prepared(case, s, variables, files, h, len(tube.positions), info.version,
@@ -271,13 +287,19 @@ def _progress(msg: str) -> None:
 
 
 def run_case(case: Case, s: Settings, *, force: bool = False, root: Path | None = None,
-             quiet: bool = False) -> BenchRun:
-    """The cached run of `case` under `s`, made now if missing or if `force`."""
+             quiet: bool = False, structure=None, extra: dict | None = None,
+             post_check=None) -> BenchRun:
+    """The cached run of `case` under `s`, made now if missing or if `force`.
+
+    `structure`: see `prepare`. `extra`: more run.json fields (e.g. the seeds and bridge sites;
+    they must follow from the hashed inputs). `post_check(work_dir, run) -> dict`: called on
+    the finished run before it is renamed into place; its dict goes into run.json as `checks`
+    and an exception leaves the run partial (not cached)."""
     root = Path(root) if root else cache_root() / "bench" / "lammps"
     root.mkdir(parents=True, exist_ok=True)
-    scratch = root / f".prepare-{os.getpid()}"
+    scratch = root / f".prepare-{os.getpid()}-{threading.get_ident()}"
     try:
-        p = prepare(case, s, scratch)
+        p = prepare(case, s, scratch, structure)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     final = root / p.hash
@@ -285,13 +307,16 @@ def run_case(case: Case, s: Settings, *, force: bool = False, root: Path | None 
         if not quiet:
             _progress(f"{case.name}: cached {final}")
         return read_run(final)
-    work = root / f"{p.hash}.partial-{os.getpid()}"
+    work = root / f"{p.hash}.partial-{os.getpid()}-{threading.get_ident()}"
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     for name, content in p.files.items():
         (work / name).write_bytes(content)
     try:
         run, curve = _execute(p, work, quiet)
+        run.update(extra or {})
+        if post_check is not None:
+            run["checks"] = post_check(work, run)
         _write_atomic(work / "curve.csv", _curve_csv(curve))
         _write_atomic(work / "run.json", json.dumps(run, indent=1, allow_nan=False) + "\n")
     except BaseException:

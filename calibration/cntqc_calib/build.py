@@ -230,6 +230,17 @@ def _radial_to_distance(p: np.ndarray, target: np.ndarray, dist: float, below: b
     return np.array([rho * u[0], rho * u[1], p[2]])
 
 
+def preplace_sp3(inner: np.ndarray, outer: np.ndarray, inner_bond: tuple[int, int],
+                 outer_bond: tuple[int, int], site: np.ndarray, bond_a: float) -> None:
+    """The sp3 start geometry, in place: the two atoms of `inner_bond` (rows of `inner`) and of
+    `outer_bond` (rows of `outer`) moved radially until each is `bond_a` from the interstitial
+    at `site` (axis along z through the origin). Also used by `fig4_lammps` for many bridges."""
+    for i in inner_bond:
+        inner[i] = _radial_to_distance(inner[i], site, bond_a, below=True)
+    for o in outer_bond:
+        outer[o] = _radial_to_distance(outer[o], site, bond_a, below=False)
+
+
 def _radial_move(p: np.ndarray, rho: float) -> np.ndarray:
     u = np.array([p[0], p[1]]) / np.hypot(p[0], p[1])
     return np.array([rho * u[0], rho * u[1], p[2]])
@@ -297,10 +308,7 @@ def build(bridge: str, tube: TubeSpec = TubeSpec(), spec: BridgeSpec = BridgeSpe
     if bridge == "sp3":
         inner, (i1, i2) = _sp3_site(inner, length, spec.sp3_inner_bond)
         outer, (o1, o2) = _sp3_site(outer, length, spec.sp3_outer_bond)
-        for i in (i1, i2):
-            inner[i] = _radial_to_distance(inner[i], site, spec.sp3_bond_a, below=True)
-        for o in (o1, o2):
-            outer[o] = _radial_to_distance(outer[o], site, spec.sp3_bond_a, below=False)
+        preplace_sp3(inner, outer, (i1, i2), (o1, o2), site, spec.sp3_bond_a)
         extra = site[None, :]
         types_extra, mols_extra = [TYPE_BRIDGE], [MOL_INTERSTITIAL]
         moved_local = [("in", i1), ("in", i2), ("out", o1), ("out", o2)]
