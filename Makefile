@@ -1,6 +1,7 @@
 # cntqc build and run targets. Everything a fresh machine needs installs from here.
 #
 #   make calibrate   stage one (ASE + LAMMPS) and stage two (fit) for every bridge type
+#   make validate    the paper's Fig. 4: LAMMPS against the shell solver (validation/fig4/)
 #   make run         run a scene with the shell solver (SCENE=scenes/dwcnt_compression.json)
 #   make test        the whole test suite (Rust + Python)
 #   make setup       Python virtual environment (pinned ASE, LAMMPS) and the Rust build
@@ -26,7 +27,7 @@ export PYTHONPATH := $(CURDIR)/calibration
 SCENE ?= scenes/dwcnt_compression.json
 
 .PHONY: setup venv build calibrate fit table run test test-rust test-physics test-python \
-        fixtures bench bench-rust fmt lint clean
+        fixtures bench bench-rust validate fmt lint clean
 
 setup: venv build
 
@@ -84,6 +85,14 @@ fixtures: venv
 # BENCH_ARGS="--only NAME": one setting; BENCH_ARGS=--force-lammps: fresh LAMMPS timings.
 bench: setup bench-rust
 	$(PY) bench/run_bench.py --threads $(JOBS) $(BENCH_ARGS)
+
+# The paper's Fig. 4, atomistic (LAMMPS, cntqc_calib.fig4_lammps) against multiscale (cntqc run
+# of scenes/fig4_*.json), non-bridged and 1 % sp3, 3 seeds each: validation/fig4/curves.csv,
+# ensemble.csv, metrics.json, fig4.png. Refits stale bridge parameters first. Non-zero exit when
+# a gated case misses its limits. VALIDATE_ARGS="--cases nonbridged": one case;
+# VALIDATE_ARGS="--seeds 1": one seed.
+validate: setup
+	$(PY) validation/run_validate.py --threads $(JOBS) $(VALIDATE_ARGS)
 
 # The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner).
 bench-rust: venv
