@@ -256,12 +256,17 @@ def run_qc(scene_path: str, seed: int, binary: Path, bin_sha: str, threads: int,
     env.setdefault("CNTQC_VENV", str(BL.cache_root() / "venv"))
     cmd = [str(binary), "run", str(scene_file), "--out", str(work), "--force", "--quiet"]
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    log_file = root / f"{key[:24]}.log"
     busy0 = BL.machine_busy_s()
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    with open(log_file, "w") as out:
+        proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - t0
     busy1 = BL.machine_busy_s()
-    log_text = proc.stdout + proc.stderr
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    cpu = usage.ru_utime + usage.ru_stime
+    log_text = log_file.read_text(errors="replace")
     prov = {}
     if (work / "provenance.json").is_file():
         prov = json.loads((work / "provenance.json").read_text())
@@ -269,9 +274,8 @@ def run_qc(scene_path: str, seed: int, binary: Path, bin_sha: str, threads: int,
     meta = {"schema": "cntqc.validate.qc_run.v1", "key": key, "scene": scene_path,
             "seed": seed, "wall_s": wall, "returncode": proc.returncode, "complete": complete,
             "threads": threads, "binary": str(binary), "binary_sha256": bin_sha,
-            "foreign_load_cores": BL.foreign_load(busy0, busy1, 0.0, wall),
-            "foreign_load_note": "busy cores of the whole machine minus one per thread is not "
-            "subtracted here: this is the machine's total busy cores during the run",
+            "cpu_s": cpu, "foreign_load_cores": BL.foreign_load(busy0, busy1, cpu, wall),
+            "foreign_load_note": "mean number of cores other processes kept busy during the run",
             "summary": prov.get("summary"), "command": cmd, "date": date}
     if not (work / "steps.csv").is_file() or not prov:
         shutil.rmtree(work, ignore_errors=True)
