@@ -184,8 +184,9 @@ def cached_lammps(o: "F4.Fig4Options") -> BL.BenchRun | None:
     root.mkdir(parents=True, exist_ok=True)
     scratch = root / f".prepare-{os.getpid()}"
     try:
-        structure = F4.bridged_tube(o.rho, o.placement_seed(), periods=o.periods) \
-            if o.case == "sp3" else None
+        structure = F4.bridged_tube(o.rho if o.case == "sp3" else 0.0, o.placement_seed(),
+                                    periods=o.periods) \
+            if o.case in ("sp3", "nonbridged_shifted") else None
         case = BL.Case(f"fig4_{o.case}", F4.WALLS, o.periods, o.steps, o.max_strain, "")
         p = BL.prepare(case, F4.settings(o), scratch, structure)
     finally:

@@ -70,8 +70,11 @@ RHO_MAX = 1.0 / 3.0
 #: Far larger than the tube: the builder's minimum-image helpers then act as plain differences.
 _OPEN = 1.0e9
 
-CASES = ("nonbridged", "sp3")
-QC_SCENES = {"nonbridged": "scenes/fig4_nonbridged.json", "sp3": "scenes/fig4_sp3_calibrated.json"}
+#: `nonbridged_shifted`: a control, the bridged case's tube (inner wall a quarter period up, one
+#: ring fewer) without bridges: what the registry change alone does to the curve.
+CASES = ("nonbridged", "sp3", "nonbridged_shifted")
+QC_SCENES = {"nonbridged": "scenes/fig4_nonbridged.json", "sp3": "scenes/fig4_sp3_calibrated.json",
+             "nonbridged_shifted": "scenes/fig4_nonbridged.json"}
 
 
 class BridgeError(ValueError):
@@ -238,7 +241,8 @@ def bridged_tube(rho: float = DEFAULT_RHO, seed: int = 1, *, walls=WALLS, period
                 "outer wall's"}
     comment = (f"cntqc fig4 open tube walls {list(walls)}, {periods} periods, bond {a0:.17g}, "
                f"{n} sp3 bridges (rho {rho}, seed {seed}); atom type 1 inner, 2 outer, 3 bridge")
-    return BridgedTube(all_pos, types, base.box, 2, bridges, placement, registry, 1, comment)
+    return BridgedTube(all_pos, types, base.box, 2, bridges, placement, registry,
+                       1 if bridges else 0, comment)
 
 
 def bridge_coordination(xyz: np.ndarray, bridges: list[dict],
@@ -307,8 +311,9 @@ def run(o: Fig4Options, *, force: bool = False, root: Path | None = None,
     extra = {"fig4": {"case": o.case, "seed": o.seed, "nudge_a": o.nudge_a,
                       "vary_placement": o.vary_placement, **o.extra}}
     structure, post = None, None
-    if o.case == "sp3":
-        tube = bridged_tube(o.rho, o.placement_seed(), periods=o.periods)
+    if o.case in ("sp3", "nonbridged_shifted"):
+        tube = bridged_tube(o.rho if o.case == "sp3" else 0.0, o.placement_seed(),
+                            periods=o.periods)
         structure = tube
         extra["fig4"].update({"placement": tube.placement, "registry": tube.registry,
                               "bridges": tube.bridges})
