@@ -92,7 +92,7 @@ bench: setup bench-rust
 # a gated case misses its limits. VALIDATE_ARGS="--cases nonbridged": one case;
 # VALIDATE_ARGS="--seeds 1": one seed.
 validate: setup
-	$(PY) validation/run_validate.py --threads $(JOBS) $(VALIDATE_ARGS)
+	$(PY) validation/run_validate.py $(VALIDATE_ARGS)
 
 # The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner).
 bench-rust: venv

@@ -378,7 +378,8 @@ def main(argv=None) -> int:
                     default=[c.name for c in COMPARISONS])
     ap.add_argument("--jobs", default="auto", help="LAMMPS runs side by side: 1, 2 or auto "
                     "(2 only when other processes keep less than 0.3 cores busy)")
-    ap.add_argument("--threads", type=int, default=2, help="cntqc threads (2)")
+    ap.add_argument("--threads", type=int, default=1, help="cntqc threads (1: the same one core "
+                    "as each LAMMPS run)")
     ap.add_argument("--no-lammps", action="store_true", help="use cached LAMMPS runs only")
     ap.add_argument("--no-qc", action="store_true", help="use cached QC runs only")
     ap.add_argument("--force-lammps", action="store_true")

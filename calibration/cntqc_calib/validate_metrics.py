@@ -6,10 +6,15 @@ Definitions (README "Validation" repeats them):
 
 - **buckling detector** (`buckling`), one rule for LAMMPS and QC, on the energy only (both
   models define it the same way; their reaction forces are measured differently): over the
-  converged points sorted by strain, the secant force g_i = (E_i - E_{i-1}) / (s_i - s_{i-1})
-  of each increment between consecutive converged points. Buckling is the first increment i
-  with g_i < (1 - DROP_FRACTION) g_{i-1} (DROP_FRACTION = 0.2) and g_{i-1} > 0; the buckling
-  strain is s_{i-1}, the last point of the pre-buckling branch. None: no such increment.
+  converged points s_0 < s_1 < ... (energies E_m), the secant force of each increment
+  g_m = (E_{m+1} - E_m) / (s_{m+1} - s_m) and the incremental stiffness at each inner point
+  k_m = (g_m - g_{m-1}) / ((s_{m+1} - s_{m-1}) / 2) (d^2E/ds^2). Buckling is at the first point
+  m with k_{m-1} > 0 (above round-off) and k_m < (1 - DROP_FRACTION) k_{m-1} (DROP_FRACTION = 0.2): the stiffness
+  falls by more than 20 % from one step to the next, a snap (force drop) or the onset of a
+  force plateau alike. The buckling strain is s_m, the last point before the increment that
+  left the pre-buckling branch. None: no such point (also for a curve without stiffness,
+  e.g. an energy linear in strain). Pre-buckling both models' k_m grow smoothly (REBO-II
+  stiffens in compression: 71 -> 134 eV per unit strain^2 from 0.5 to 5.5 %, steps of a few %).
 - an ensemble's buckling strain is the median over its seeds of the per-seed buckling strains,
   a seed that never buckles counting as +inf (None if more than half never buckle; with an
   even count the lower middle value).
@@ -34,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 DROP_FRACTION = 0.2
+#: k_{m-1} must exceed this times max|E| / max(s)^2 to count as a stiffness (round-off guard).
+STIFFNESS_FLOOR_REL = 1e-6
 STRAIN_TOL = 1e-7
 #: Acceptance limits of `make validate` (exit status 1 when exceeded).
 MAX_RMS_REL_PRE = 0.05
@@ -67,16 +74,21 @@ class Run:
 
 
 def buckling(run: Run, drop_fraction: float = DROP_FRACTION) -> dict | None:
-    """The first secant-force drop (module docstring), or None."""
+    """The first incremental-stiffness drop (module docstring), or None."""
     s, e = run.good()
-    if len(s) < 3:
+    if len(s) < 4:
         return None
     g = np.diff(e) / np.diff(s)
-    for i in range(1, len(g)):
-        if g[i - 1] > 0 and g[i] < (1.0 - drop_fraction) * g[i - 1]:
-            return {"strain": float(s[i]), "strain_after": float(s[i + 1]),
-                    "secant_force_before": float(g[i - 1]), "secant_force_after": float(g[i]),
-                    "drop": float(1.0 - g[i] / g[i - 1])}
+    k = np.full(len(s), np.nan)
+    k[1:-1] = (g[1:] - g[:-1]) / (0.5 * (s[2:] - s[:-2]))
+    # round-off of a stiffness-free (linear) stretch is no stiffness to lose
+    floor = STIFFNESS_FLOOR_REL * np.max(np.abs(e)) / max(np.max(np.abs(s)), STRAIN_TOL) ** 2
+    for m in range(2, len(s) - 1):
+        if k[m - 1] > floor and k[m] < (1.0 - drop_fraction) * k[m - 1]:
+            return {"strain": float(s[m]), "strain_after": float(s[m + 1]),
+                    "stiffness_before": float(k[m - 1]), "stiffness_after": float(k[m]),
+                    "drop": float(1.0 - k[m] / k[m - 1]),
+                    "kind": "drop" if g[m] < g[m - 1] else "softening"}
     return None
 
 

@@ -94,23 +94,33 @@ def _kinked(s_b=0.05, k=1000.0, soft=0.3, n=33, smax=0.08) -> VM.Run:
     return VM.Run.of(s, e)
 
 
-def test_buckling_piecewise_linear_energy_and_quadratic():
-    # piecewise linear energy: constant secant force, then a 50 % lower one from s = 0.04
+def test_buckling_piecewise_linear_force():
+    # force linear in strain (E quadratic) to s = 0.04, then linear with a third of the slope:
+    # a kink of the force, the stiffness falls by 2/3 at 0.04
     s = np.linspace(0.0, 0.08, 33)
-    e = np.where(s <= 0.04, 10.0 * s, 0.4 + 5.0 * (s - 0.04))
+    f = np.where(s <= 0.04, 1000.0 * s, 40.0 + 333.3 * (s - 0.04))
+    e = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(s))])
     b = VM.buckling(VM.Run.of(s, e))
-    assert b["strain"] == pytest.approx(0.04) and b["drop"] == pytest.approx(0.5)
-    assert VM.buckling_strain(_kinked(0.05)) == pytest.approx(0.05)
-    # a 15 % drop is below the 20 % threshold
-    e2 = np.where(s <= 0.04, 10.0 * s, 0.4 + 8.5 * (s - 0.04))
+    assert b["strain"] == pytest.approx(0.04) and b["kind"] == "softening"
+    assert b["drop"] == pytest.approx(1 / 3, abs=0.02)
+    assert VM.buckling_strain(_kinked(0.05)) == pytest.approx(0.05)  # a force drop (snap)
+    assert VM.buckling(_kinked(0.05))["kind"] == "drop"
+    # a 15 % stiffness loss is below the 20 % threshold
+    f2 = np.where(s <= 0.04, 1000.0 * s, 40.0 + 850.0 * (s - 0.04))
+    e2 = np.concatenate([[0.0], np.cumsum(0.5 * (f2[1:] + f2[:-1]) * np.diff(s))])
     assert VM.buckling(VM.Run.of(s, e2)) is None
-    assert VM.buckling(VM.Run.of(s, e2), drop_fraction=0.1)["strain"] == pytest.approx(0.04)
+    assert VM.buckling(VM.Run.of(s, e2), drop_fraction=0.05)["strain"] == pytest.approx(0.04,
+                                                                                        abs=0.003)
 
 
 def test_buckling_none_without_kink():
     s = np.linspace(0.0, 0.08, 33)
     assert VM.buckling(VM.Run.of(s, 0.5 * 1000 * s * s)) is None
-    assert VM.buckling(VM.Run.of(s[:2], s[:2])) is None
+    # stiffening (REBO-II in compression) is no buckling
+    assert VM.buckling(VM.Run.of(s, 0.5 * 1000 * s * s + 3000 * s ** 3)) is None
+    # an energy piecewise linear in strain has no stiffness to lose: no buckling by this rule
+    assert VM.buckling(VM.Run.of(s, np.where(s <= 0.04, 10 * s, 0.4 + 5 * (s - 0.04)))) is None
+    assert VM.buckling(VM.Run.of(s[:3], s[:3] ** 2)) is None
 
 
 def test_unconverged_steps_ignored():
