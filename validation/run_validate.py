@@ -501,10 +501,11 @@ def main(argv=None) -> int:
         "failures": failures,
         "missing": missing,
         "definitions": {
-            "buckling_strain": f"per seed: last converged strain before the first increment "
-            f"whose secant force (E_i - E_(i-1)) / (s_i - s_(i-1)) is below "
-            f"{1 - VM.DROP_FRACTION:g} x the previous increment's; per model: the median over "
-            "seeds (a seed that never buckles counts as +inf); the same detector for LAMMPS and QC",
+            "buckling_strain": f"per seed: the first converged point s_m whose incremental "
+            f"stiffness k_m = (g_m - g_(m-1)) / ((s_(m+1) - s_(m-1)) / 2) (g: secant force of "
+            f"each increment, (E_(m+1) - E_m) / (s_(m+1) - s_m)) is below "
+            f"{1 - VM.DROP_FRACTION:g} x k_(m-1) > 0; per model: the median over seeds (a seed "
+            "that never buckles counts as +inf); the same detector for LAMMPS and QC",
             "rms_rel_error_prebuckling": "RMS of (E_qc - E_lammps) / E_lammps of the ensemble "
             "means over the common converged strains 0 < s <= min(buckling strains)",
             "max_rel_error_post": "max |E_qc - E_lammps| / |E_lammps| of the ensemble means over "
