@@ -27,7 +27,7 @@ impl ValueDerivative {
 }
 
 /// Parameters of one bridge law, in eV, Angstrom and radians.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BridgeLaw {
     /// Rest length r_0 of the radial spring (A).
     pub r0_a: f64,

@@ -20,6 +20,19 @@ pub struct Table1Row {
     pub r_cut_nm: f64,
 }
 
+impl Table1Row {
+    /// The row as a bridge law in cntqc's units (A, eV, rad).
+    pub fn law(&self) -> super::law::BridgeLaw {
+        use crate::units::{AJ_PER_EV, AJ_PER_NM2_PER_EV_PER_A2, NM_PER_A};
+        super::law::BridgeLaw {
+            r0_a: self.r0_nm / NM_PER_A,
+            k_r_ev_per_a2: self.k_r_aj_per_nm2 / AJ_PER_NM2_PER_EV_PER_A2,
+            k_theta_ev_per_rad2: self.k_theta_aj_per_rad2 / AJ_PER_EV,
+            r_cut_a: self.r_cut_nm / NM_PER_A,
+        }
+    }
+}
+
 /// Table 1, row sp3.
 pub const SP3: Table1Row = Table1Row {
     label: "sp3",

@@ -7,6 +7,7 @@
 //! by the homogenised Lennard-Jones energy; [`tube`] assembles walls and vdW pairs into one
 //! energy over one DOF vector; [`loading`] steps a load (compression) with clamped end rows.
 
+pub mod bridge;
 pub mod bspline;
 pub mod loading;
 pub mod plbfgs;
@@ -18,12 +19,13 @@ pub mod vdw;
 pub mod vdw_local;
 pub mod wall;
 
+pub use bridge::{BridgeError, BridgeGeometry, BridgeSettings, BridgeTerm};
 pub use relax::{
     minimize, relax_wall, Objective, PreconditionerKind, RelaxOptions, RelaxReport, Termination,
 };
 pub use tube::{
-    EnergyParts, Tube, TubeError, TubeObjective, TubeState, VdwModel, VdwSettings, VdwTerm,
-    WallPairs,
+    EnergyParts, PairTerm, Tube, TubeError, TubeObjective, TubeState, VdwModel, VdwSettings,
+    VdwTerm, WallPairs,
 };
 pub use vdw::{LennardJones, VdwError, VdwPair};
 pub use vdw_local::{LocalVdwPair, SheetPotential};

@@ -5,9 +5,15 @@
 //! periodic tubes, ONE axial period vector T (3) shared by all walls: the walls of a periodic
 //! cell must repeat together, or the vdW images would not be those of one crystal.
 //!
-//! Energies are split as PHYSICS.md section 6 asks (intra-wall, vdW, bridges); bridges are
-//! not modelled yet and contribute zero.
+//! The energy is a list of terms, each with its energy, gradient and share of the split
+//! (PHYSICS.md section 6): the intra-wall energy of every wall (scaled by the wall's factor,
+//! 1 unless sp2 vacancies weaken it), and the inter-wall [`PairTerm`]s a scene asks for: vdW
+//! between the chosen wall pairs, bridges between the bridged ones. A term the scene does
+//! not need is never built (no bridge pass without bridges, no vdW pass for pairs beyond
+//! the cutoff). State that changes between minimisations (broken bridges) is updated by
+//! [`Tube::update_terms`], never inside a line search.
 
+use super::bridge::{BridgeError, BridgeGeometry, BridgeSettings, BridgeTerm};
 use super::precond::ShellPreconditioner;
 use super::vdw::{LennardJones, VdwError, VdwPair};
 use super::vdw_local::{CylinderPotential, LocalVdwPair};
@@ -114,6 +120,80 @@ impl VdwTerm {
     }
 }
 
+/// An energy term between two walls, with its mutable state (one per wall pair: the size
+/// difference of the variants does not matter).
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+pub enum PairTerm {
+    Vdw(VdwTerm),
+    Bridge(BridgeTerm),
+}
+
+impl PairTerm {
+    /// The share of the energy split this term adds to.
+    fn share<'p>(&self, parts: &'p mut EnergyParts) -> &'p mut f64 {
+        match self {
+            Self::Vdw(_) => &mut parts.vdw_ev,
+            Self::Bridge(_) => &mut parts.bridge_ev,
+        }
+    }
+    fn energy(
+        &mut self,
+        (a, b): (usize, usize),
+        wa: &Wall,
+        da: &[f64],
+        wb: &Wall,
+        db: &[f64],
+    ) -> Result<f64, TubeError> {
+        match self {
+            Self::Vdw(t) => {
+                t.energy(wa, da, wb, db)
+                    .map_err(|source| TubeError::Vdw { a, b, source })
+            }
+            Self::Bridge(t) => t
+                .energy(wa, da, wb, db)
+                .map_err(|source| TubeError::Bridge { a, b, source }),
+        }
+    }
+    #[allow(clippy::too_many_arguments)]
+    fn energy_gradient_into(
+        &mut self,
+        (a, b): (usize, usize),
+        wa: &Wall,
+        da: &[f64],
+        wb: &Wall,
+        db: &[f64],
+        ga: &mut [f64],
+        gb: &mut [f64],
+    ) -> Result<f64, TubeError> {
+        match self {
+            Self::Vdw(t) => t
+                .energy_gradient_into(wa, da, wb, db, ga, gb)
+                .map_err(|source| TubeError::Vdw { a, b, source }),
+            Self::Bridge(t) => t
+                .energy_gradient_into(wa, da, wb, db, ga, gb)
+                .map_err(|source| TubeError::Bridge { a, b, source }),
+        }
+    }
+    /// Update the state that may change between minimisations; returns how many of the
+    /// term's items changed (bridge points that broke).
+    fn update(
+        &mut self,
+        (a, b): (usize, usize),
+        wa: &Wall,
+        da: &[f64],
+        wb: &Wall,
+        db: &[f64],
+    ) -> Result<usize, TubeError> {
+        match self {
+            Self::Vdw(_) => Ok(0),
+            Self::Bridge(t) => t
+                .update(wa, da, wb, db)
+                .map_err(|source| TubeError::Bridge { a, b, source }),
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum TubeError {
     #[error("a tube needs at least one wall")]
@@ -139,6 +219,15 @@ pub enum TubeError {
         #[source]
         source: VdwError,
     },
+    #[error("bridges between walls {a} and {b}: {source}")]
+    Bridge {
+        a: usize,
+        b: usize,
+        #[source]
+        source: BridgeError,
+    },
+    #[error("bridge pair ({a}, {b}): {message}")]
+    BridgePair { a: usize, b: usize, message: String },
 }
 
 /// The energy of a tube state, split by term (eV).
@@ -188,6 +277,12 @@ pub struct Tube {
     /// The curved-sheet kernels of the local vdW model, one per pair (built once: the
     /// tables take a fraction of a second each).
     kernels: Vec<std::sync::Arc<[CylinderPotential; 2]>>,
+    /// The bridged pairs (inner, outer) with their fixed sampling, if the tube has bridges.
+    bridges: Vec<((usize, usize), std::sync::Arc<BridgeGeometry>)>,
+    bridge_settings: Option<BridgeSettings>,
+    /// Intra-wall energy factor per wall (1 - 3 rho per sp2-bridged side, else 1): part of
+    /// the wall's description, so that every fresh state sees it.
+    wall_scales: Vec<f64>,
 }
 
 impl Tube {
@@ -239,6 +334,7 @@ impl Tube {
                 .collect::<Result<_, _>>()?,
             _ => Vec::new(),
         };
+        let wall_scales = vec![1.0; walls.len()];
         Ok(Self {
             walls,
             offsets,
@@ -247,7 +343,66 @@ impl Tube {
             pairs,
             vdw,
             kernels,
+            bridges: Vec::new(),
+            bridge_settings: None,
+            wall_scales,
         })
+    }
+
+    /// The same tube with bridges: `settings.pairs` lists (inner, outer) wall indices, each
+    /// outer wall the master of its pair. At zero density no bridge term is built, but an
+    /// sp2 type still records its (trivial) wall factors.
+    pub fn with_bridges(mut self, settings: BridgeSettings) -> Result<Self, TubeError> {
+        let n = self.walls.len();
+        for &(a, b) in &settings.pairs {
+            if a >= n || b >= n || a == b {
+                return Err(TubeError::BridgePair {
+                    a,
+                    b,
+                    message: format!("the tube has walls 0..{n}; name two different walls"),
+                });
+            }
+        }
+        self.bridges = if settings.density > 0.0 {
+            settings
+                .pairs
+                .iter()
+                .map(|&(a, b)| {
+                    let (inner, outer) =
+                        if self.walls[a].reference_radius() < self.walls[b].reference_radius() {
+                            (a, b)
+                        } else {
+                            (b, a)
+                        };
+                    BridgeGeometry::new(
+                        settings.law,
+                        settings.density,
+                        &self.walls[inner],
+                        &self.walls[outer],
+                        settings.quadrature,
+                    )
+                    .map(|g| ((inner, outer), std::sync::Arc::new(g)))
+                    .map_err(|source| TubeError::Bridge { a, b, source })
+                })
+                .collect::<Result<_, _>>()?
+        } else {
+            Vec::new()
+        };
+        self.wall_scales = settings.wall_scales(n);
+        self.bridge_settings = Some(settings);
+        Ok(self)
+    }
+
+    pub fn bridge_settings(&self) -> Option<&BridgeSettings> {
+        self.bridge_settings.as_ref()
+    }
+    /// The bridged pairs (inner, outer) and their sampling.
+    pub fn bridge_pairs(&self) -> &[((usize, usize), std::sync::Arc<BridgeGeometry>)] {
+        &self.bridges
+    }
+    /// Intra-wall energy factor of each wall (see [`BridgeSettings::wall_scales`]).
+    pub fn wall_scales(&self) -> &[f64] {
+        &self.wall_scales
     }
 
     pub fn walls(&self) -> &[Wall] {
@@ -318,9 +473,9 @@ impl Tube {
         dofs
     }
 
-    /// Fresh mutable state: warm-start shifts and empty pair lists.
+    /// Fresh mutable state: warm-start shifts, empty pair lists, every bridge holding.
     pub fn state(&self) -> Result<TubeState, TubeError> {
-        let vdw = match &self.vdw {
+        let vdw: Vec<VdwTerm> = match &self.vdw {
             None => Vec::new(),
             Some(v) => self
                 .pairs
@@ -342,10 +497,20 @@ impl Tube {
                 })
                 .collect::<Result<_, _>>()?,
         };
+        let terms = self
+            .pairs
+            .iter()
+            .zip(vdw)
+            .map(|(&w, t)| (w, PairTerm::Vdw(t)))
+            .chain(
+                self.bridges
+                    .iter()
+                    .map(|(w, g)| (*w, PairTerm::Bridge(BridgeTerm::new(g.clone())))),
+            )
+            .collect();
         Ok(TubeState {
             eta: self.walls.iter().map(Wall::initial_shifts).collect(),
-            vdw,
-            scale: vec![1.0; self.walls.len()],
+            terms,
             preconditioner: None,
         })
     }
@@ -370,12 +535,18 @@ impl Tube {
         for (i, w) in self.walls.iter().enumerate() {
             let e = compute_wall_energy(w, &locals[i], &mut state.eta[i])
                 .map_err(|source| TubeError::Wall { wall: i, source })?;
-            parts.intrawall_ev += state.scale[i] * e;
+            parts.intrawall_ev += self.wall_scales[i] * e;
         }
-        for (k, &(a, b)) in self.pairs.iter().enumerate() {
-            parts.vdw_ev += state.vdw[k]
-                .energy(&self.walls[a], &locals[a], &self.walls[b], &locals[b])
-                .map_err(|source| TubeError::Vdw { a, b, source })?;
+        for ((a, b), term) in &mut state.terms {
+            let (a, b) = (*a, *b);
+            let e = term.energy(
+                (a, b),
+                &self.walls[a],
+                &locals[a],
+                &self.walls[b],
+                &locals[b],
+            )?;
+            *term.share(&mut parts) += e;
         }
         Ok(parts)
     }
@@ -403,24 +574,25 @@ impl Tube {
             let mut g = vec![0.0; locals[i].len()];
             let e = compute_wall_energy_gradient_into(w, &locals[i], &mut state.eta[i], &mut g)
                 .map_err(|source| TubeError::Wall { wall: i, source })?;
-            let s = state.scale[i];
+            let s = self.wall_scales[i];
             parts.intrawall_ev += s * e;
             for (a, b) in wall_grads[i].iter_mut().zip(&g) {
                 *a += s * b;
             }
         }
-        for (k, &(a, b)) in self.pairs.iter().enumerate() {
+        for ((a, b), term) in &mut state.terms {
+            let (a, b) = (*a, *b);
             let (ga, gb) = pair_mut(&mut wall_grads, a, b);
-            parts.vdw_ev += state.vdw[k]
-                .energy_gradient_into(
-                    &self.walls[a],
-                    &locals[a],
-                    &self.walls[b],
-                    &locals[b],
-                    ga,
-                    gb,
-                )
-                .map_err(|source| TubeError::Vdw { a, b, source })?;
+            let e = term.energy_gradient_into(
+                (a, b),
+                &self.walls[a],
+                &locals[a],
+                &self.walls[b],
+                &locals[b],
+                ga,
+                gb,
+            )?;
+            *term.share(&mut parts) += e;
         }
         grad.fill(0.0);
         for (i, g) in wall_grads.iter().enumerate() {
@@ -428,6 +600,20 @@ impl Tube {
         }
         EVALUATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(parts)
+    }
+
+    /// Update the state of the terms that change between minimisations (bridges longer than
+    /// r_cut break, irreversibly) at the equilibrium `dofs`; returns how many items changed
+    /// (0: the equilibrium stands; otherwise re-solve it with the new state).
+    pub fn update_terms(&self, dofs: &[f64], state: &mut TubeState) -> Result<usize, TubeError> {
+        self.check(dofs)?;
+        let mut changed = 0;
+        for ((a, b), term) in &mut state.terms {
+            let (a, b) = (*a, *b);
+            let (da, db) = (self.wall_dofs(a, dofs), self.wall_dofs(b, dofs));
+            changed += term.update((a, b), &self.walls[a], &da, &self.walls[b], &db)?;
+        }
+        Ok(changed)
     }
 
     /// Mean distance of each wall's quadrature points from the z axis through the wall's
@@ -453,19 +639,24 @@ pub fn radii_about_centroid(points: &[Vec3]) -> Vec<f64> {
         .collect()
 }
 
+/// Two distinct elements of `v`, mutably, in the order asked.
 fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
-    assert!(a < b);
-    let (lo, hi) = v.split_at_mut(b);
-    (&mut lo[a], &mut hi[0])
+    assert_ne!(a, b);
+    if a < b {
+        let (lo, hi) = v.split_at_mut(b);
+        (&mut lo[a], &mut hi[0])
+    } else {
+        let (lo, hi) = v.split_at_mut(a);
+        (&mut hi[0], &mut lo[b])
+    }
 }
 
-/// The mutable companion of a [`Tube`]: per-wall shift warm starts, the vdW pair lists, and
-/// per-wall energy scale factors (1 unless a wall is weakened, e.g. by sp2 vacancies).
+/// The mutable companion of a [`Tube`]: per-wall shift warm starts and the state of each
+/// inter-wall term (vdW pair lists, which bridges hold), with the walls it joins.
 #[derive(Debug, Clone, Default)]
 pub struct TubeState {
     pub eta: Vec<Vec<ShiftGuess>>,
-    pub vdw: Vec<VdwTerm>,
-    pub scale: Vec<f64>,
+    pub terms: Vec<((usize, usize), PairTerm)>,
     /// The factored preconditioner and the fixed-DOF mask it was built for: reused by later
     /// minimisations with the same mask until the load stepping drops it (it stops helping
     /// once the geometry has moved far from where it was built). Shared, never copied.
@@ -473,13 +664,30 @@ pub struct TubeState {
 }
 
 impl TubeState {
+    fn vdw_terms(&self) -> impl Iterator<Item = &VdwTerm> {
+        self.terms.iter().filter_map(|(_, t)| match t {
+            PairTerm::Vdw(v) => Some(v),
+            PairTerm::Bridge(_) => None,
+        })
+    }
+    /// The bridge terms with their (inner, outer) walls.
+    pub fn bridge_terms(&self) -> impl Iterator<Item = (&(usize, usize), &BridgeTerm)> {
+        self.terms.iter().filter_map(|(w, t)| match t {
+            PairTerm::Bridge(b) => Some((w, b)),
+            PairTerm::Vdw(_) => None,
+        })
+    }
     /// Pair-list builds so far, summed over the wall pairs.
     pub fn list_builds(&self) -> usize {
-        self.vdw.iter().map(VdwTerm::builds).sum()
+        self.vdw_terms().map(VdwTerm::builds).sum()
     }
     /// Pairs in the current lists.
     pub fn list_pairs(&self) -> usize {
-        self.vdw.iter().map(VdwTerm::pairs).sum()
+        self.vdw_terms().map(VdwTerm::pairs).sum()
+    }
+    /// Bridges still holding, summed over the bridged pairs (0 without bridges).
+    pub fn bridges_alive(&self) -> f64 {
+        self.bridge_terms().map(|(_, b)| b.bridges_alive()).sum()
     }
 }
 

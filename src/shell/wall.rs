@@ -447,29 +447,42 @@ pub struct Sampling {
 impl Wall {
     /// Gauss-Legendre sample points of `orders` = [around, along] points per span.
     pub fn sampling(&self, orders: [usize; 2]) -> Result<Sampling, ShellError> {
+        let points = self.quadrature_points(orders)?;
+        Ok(Sampling {
+            orders,
+            points_per_element: orders[0] * orders[1],
+            value: points.iter().map(|q| q.value).collect(),
+            weight: points.iter().map(|q| q.weight).collect(),
+        })
+    }
+
+    /// Gauss-Legendre points of `orders` = [around, along] per span with their full basis
+    /// data (values, first and second derivatives), element-major: element e owns the
+    /// `orders[0] * orders[1]` consecutive points from `e * orders[0] * orders[1]` (for terms
+    /// that need the surface normal at their own quadrature, such as the bridges).
+    pub fn quadrature_points(
+        &self,
+        orders: [usize; 2],
+    ) -> Result<Vec<QuadraturePoint>, ShellError> {
         let rules = [gauss_legendre(orders[0])?, gauss_legendre(orders[1])?];
-        let ppe = rules[0].len() * rules[1].len();
-        let n = self.elements.len() * ppe;
-        let (mut value, mut weight) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        let h = self.spacing;
+        let mut out = Vec::with_capacity(self.elements.len() * rules[0].len() * rules[1].len());
         for el in &self.elements {
             let [s1, s2] = el.spans;
             for (&t2, &w2) in rules[1].points.iter().zip(&rules[1].weights) {
                 let b2 = self.bases[1].eval_span(s2, t2);
                 for (&t1, &w1) in rules[0].points.iter().zip(&rules[0].weights) {
                     let b1 = self.bases[0].eval_span(s1, t1);
-                    let qp = tensor_point(&b1, &b2, [s1 as f64 + t1, s2 as f64 + t2], w1 * w2, h);
-                    value.push(qp.value);
-                    weight.push(qp.weight);
+                    out.push(tensor_point(
+                        &b1,
+                        &b2,
+                        [s1 as f64 + t1, s2 as f64 + t2],
+                        w1 * w2,
+                        self.spacing,
+                    ));
                 }
             }
         }
-        Ok(Sampling {
-            orders,
-            points_per_element: ppe,
-            value,
-            weight,
-        })
+        Ok(out)
     }
 
     /// Surface positions at the points of `sampling` (from [`Wall::sampling`] of this wall).
