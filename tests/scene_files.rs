@@ -199,3 +199,84 @@ fn a_missing_scene_file_is_an_error_naming_it() {
         .to_string();
     assert!(err.contains("scenes/does_not_exist.json"), "{err}");
 }
+
+fn with_bridges(bridges: &str) -> String {
+    GOOD.replacen(
+        "\"length_a\": 20.0,",
+        &format!("\"length_a\": 20.0, \"bridges\": {bridges},"),
+        1,
+    )
+}
+
+#[test]
+fn bridges_resolve_their_law_and_reject_bad_values() {
+    use cntqc::calibration::BridgeType;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scene_path = root.join("scenes").join("test.json");
+    // The paper preset in cntqc's units: Table 1's 43.31 aJ/nm^2 = 2.703 eV/A^2.
+    let s = parse(&with_bridges(
+        r#"{"type": "sp3", "density": 0.01, "params": "paper"}"#,
+    ))
+    .unwrap();
+    let b = s.bridge_settings(&scene_path).unwrap().unwrap();
+    assert_eq!(b.kind, BridgeType::Sp3);
+    assert_eq!(b.pairs, vec![(0, 1)]);
+    assert!((b.law.k_r_ev_per_a2 - 43.31 / 16.021_766_34).abs() < 1e-12);
+    assert!((b.law.r0_a - 2.8).abs() < 1e-12 && (b.law.r_cut_a - 5.2).abs() < 1e-12);
+    assert!(b.params_file.is_none());
+    // Calibrated (the committed file, found beside the scene's directory) and the
+    // plain-curvature variant of the same record.
+    let cal = parse(&with_bridges(r#"{"type": "sp3", "density": 0.01}"#)).unwrap();
+    let c = cal.bridge_settings(&scene_path).unwrap().unwrap();
+    let file = cntqc::calibration::params::BridgeParamsFile::load(
+        &root.join("calibration/bridge_params.json"),
+    )
+    .unwrap();
+    let p = &file.bridges[&BridgeType::Sp3];
+    assert_eq!(c.law, p.law());
+    assert_eq!(c.params_sha256.as_deref().map(str::len), Some(64));
+    let plain = parse(&with_bridges(
+        r#"{"type": "sp3", "density": 0.01, "params": "plain_curvature"}"#,
+    ))
+    .unwrap()
+    .bridge_settings(&scene_path)
+    .unwrap()
+    .unwrap();
+    assert_eq!(plain.law.r0_a, p.gap_a);
+    assert_eq!(plain.law.k_r_ev_per_a2, p.plain_curvature.k_r_ev_per_a2);
+    assert_eq!(plain.law.k_theta_ev_per_rad2, p.k_theta_ev_per_rad2);
+    // Bad values name the field and the fix.
+    for (bridges, field) in [
+        (r#"{"type": "sp3", "density": 0.5}"#, "bridges.density"),
+        (r#"{"type": "sp3", "density": -0.01}"#, "bridges.density"),
+        (
+            r#"{"type": "sp3", "density": 0.01, "pairs": [[1, 0]]}"#,
+            "bridges.pairs[0]",
+        ),
+        (
+            r#"{"type": "sp3", "density": 0.01, "quadrature": [0, 2]}"#,
+            "bridges.quadrature",
+        ),
+        (r#"{"type": "sp4", "density": 0.01}"#, "bridges.type"),
+        (r#"{"type": "sp3", "rho": 0.01}"#, "bridges"),
+    ] {
+        let e = parse(&with_bridges(bridges)).unwrap_err();
+        assert!(
+            e.contains(field) && e.contains("scenes/test.json"),
+            "{bridges}: {e}"
+        );
+    }
+    // A parameter file that does not exist: the error names it and the field.
+    let missing = parse(&with_bridges(
+        r#"{"type": "sp3", "density": 0.01, "params": "no/such/params.json"}"#,
+    ))
+    .unwrap();
+    let e = missing
+        .bridge_settings(&scene_path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bridges.params") && e.contains("no/such/params.json"),
+        "{e}"
+    );
+}

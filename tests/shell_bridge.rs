@@ -297,6 +297,9 @@ fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
         density,
         pairs: vec![(0, 1)],
         quadrature: [2, 2],
+        params: "test".into(),
+        params_file: None,
+        params_sha256: None,
     };
     let sp3 = Tube::new(walls.clone(), None)
         .unwrap()
@@ -386,4 +389,49 @@ fn quadrature_convergence_study() {
     );
     // Convergence: order 4 closer than order 2.
     assert!((e[3] - best).abs() < (e[1] - best).abs());
+}
+
+#[test]
+fn a_relaxation_is_re_solved_when_bridges_break() {
+    use cntqc::shell::loading::relax_free;
+    use cntqc::shell::RelaxOptions;
+    // r_cut below the wall gap: every bridge breaks at the first update, and the state is
+    // re-solved without them (the result is the unbridged relaxation).
+    let p = pair([8, 12], [4, 4], AxialEnds::Open, 12.0);
+    let walls = vec![p.inner.clone(), p.outer.clone()];
+    let short = BridgeLaw {
+        r_cut_a: 3.0,
+        ..LAW
+    };
+    let bridged = Tube::new(walls.clone(), None)
+        .unwrap()
+        .with_bridges(BridgeSettings {
+            kind: BridgeType::Sp3,
+            law: short,
+            density: 0.05,
+            pairs: vec![(0, 1)],
+            quadrature: [2, 2],
+            params: "test".into(),
+            params_file: None,
+            params_sha256: None,
+        })
+        .unwrap();
+    let plain = Tube::new(walls, None).unwrap();
+    let options = RelaxOptions {
+        gradient_rms_tolerance_ev_per_a: 1e-6,
+        ..RelaxOptions::default()
+    };
+    let x0 = plain.cylinders(&[R_IN, R_OUT], 1.0);
+    let (mut xb, mut xp) = (x0.clone(), x0);
+    let mut sb = bridged.state().unwrap();
+    let mut sp = plain.state().unwrap();
+    let rb = relax_free(&bridged, &mut sb, &mut xb, &options).unwrap();
+    let rp = relax_free(&plain, &mut sp, &mut xp, &options).unwrap();
+    println!(
+        "bridged {:.9} eV ({} it), plain {:.9} eV ({} it)",
+        rb.energy_ev, rb.iterations, rp.energy_ev, rp.iterations
+    );
+    assert_eq!(sb.bridges_alive(), 0.0);
+    assert!(rb.iterations > rp.iterations, "a second solve ran");
+    assert!((rb.energy_ev - rp.energy_ev).abs() < 1e-6 * rp.energy_ev.abs());
 }

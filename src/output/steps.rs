@@ -51,6 +51,8 @@ pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
             col_u("halvings", &|r| r.halvings as u64),
             col_f("wall_time_s", &|r| r.wall_time_s),
             col_f("preconditioner_s", &|r| r.preconditioner_s),
+            col_f("bridges_alive", &|r| r.bridges_alive),
+            col_u("resolves", &|r| r.resolves as u64),
         ],
     )?;
     Ok(df)

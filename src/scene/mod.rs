@@ -12,13 +12,23 @@
 //!   "mesh": { "span_a": 2.5, "quadrature": [2, 2] },
 //!   "vdw": { "pairs": "all", "quadrature": [3, 3] },
 //!   "boundary": { "clamped_rows": 2 },
-//!   "loading": { "kind": "compression", "max_strain": 0.08, "steps": 32 } }
+//!   "loading": { "kind": "compression", "max_strain": 0.08, "steps": 32 },
+//!   "bridges": { "type": "sp3", "density": 0.01, "params": "calibrated" } }
 //! ```
+//!
+//! `bridges.params`: `calibrated` reads `calibration/bridge_params.json` (found from the
+//! working directory, else next to the scene's parent directory; `CNTQC_BRIDGE_PARAMS`
+//! overrides), `paper` is the seed paper's Table 1, `plain_curvature` the calibrated law
+//! with r_0 = d and k_r the plain curvature of the pulling energy at zero separation, and
+//! anything else a path to a bridge_params.json (relative to the scene file).
 
 pub mod run;
 
 use std::path::{Path, PathBuf};
 
+use crate::calibration::law::BridgeLaw;
+use crate::calibration::params::BridgeParamsFile;
+use crate::calibration::BridgeType;
 use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::energy_density::SHELL_SHIFT_TOL;
 use crate::material::EnergyDensity;
@@ -28,8 +38,8 @@ use crate::shell::vdw::{
     LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
 };
 use crate::shell::{
-    AxialEnds, PreconditionerKind, RelaxOptions, Tube, VdwModel, VdwSettings, Wall, WallMesh,
-    WallPairs,
+    AxialEnds, BridgeSettings, PreconditionerKind, RelaxOptions, Tube, VdwModel, VdwSettings, Wall,
+    WallMesh, WallPairs,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -345,6 +355,50 @@ impl Default for OutputSpec {
     }
 }
 
+/// Covalent bridges between walls.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeSpec {
+    #[serde(rename = "type")]
+    pub kind: BridgeType,
+    /// Bridges per reference graphene cell (2 atoms) of each pair's outer (master) wall:
+    /// 0.01 is the paper's 1 %.
+    pub density: f64,
+    /// `calibrated`, `paper`, `plain_curvature` or a path (see the module docs).
+    #[serde(default = "default_bridge_params")]
+    pub params: String,
+    /// (inner, outer) wall indices of the bridged pairs; default every adjacent pair.
+    #[serde(default)]
+    pub pairs: Option<Vec<[usize; 2]>>,
+    /// Gauss points per master span [around, along] (2 x 2 from the convergence study in
+    /// tests/shell_bridge.rs: 2.5e-4 from the converged energy on a rippled state).
+    #[serde(default = "default_bridge_quadrature")]
+    pub quadrature: [usize; 2],
+}
+
+fn default_bridge_params() -> String {
+    "calibrated".into()
+}
+fn default_bridge_quadrature() -> [usize; 2] {
+    [2, 2]
+}
+
+/// The calibrated parameter file `calibrated` reads, for a scene at `scene_path`.
+pub fn calibrated_params_path(scene_path: &Path) -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("CNTQC_BRIDGE_PARAMS") {
+        return Some(PathBuf::from(p));
+    }
+    let rel = Path::new("calibration").join("bridge_params.json");
+    let beside = scene_path
+        .parent()
+        .and_then(Path::parent)
+        .map(|d| d.join(&rel));
+    [Some(rel.clone()), beside]
+        .into_iter()
+        .flatten()
+        .find(|p| p.is_file())
+}
+
 /// A parsed and validated scene.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -372,6 +426,9 @@ pub struct Scene {
     pub solver: SolverSpec,
     #[serde(default)]
     pub output: OutputSpec,
+    /// Inter-wall covalent bridges; absent: none.
+    #[serde(default)]
+    pub bridges: Option<BridgeSpec>,
 }
 
 fn default_vdw_some() -> Option<VdwSpec> {
@@ -611,6 +668,47 @@ impl Scene {
                 "allow at least one iteration",
             );
         }
+        if let Some(b) = &self.bridges {
+            if !(b.density.is_finite() && (0.0..1.0 / 3.0).contains(&b.density)) {
+                return bad(
+                    "bridges.density",
+                    b.density.to_string(),
+                    "bridges per reference cell of the outer wall: use 0 <= density < 1/3 (0.01 = 1 %)",
+                );
+            }
+            if b.quadrature
+                .iter()
+                .any(|&q| q == 0 || q > crate::shell::quadrature::MAX_ORDER)
+            {
+                return bad(
+                    "bridges.quadrature",
+                    format!("{:?}", b.quadrature),
+                    &format!(
+                        "Gauss points per span must be 1..={}",
+                        crate::shell::quadrature::MAX_ORDER
+                    ),
+                );
+            }
+            for (k, &[i, o]) in b.pairs.iter().flatten().enumerate() {
+                if i >= o || o >= self.walls.len() {
+                    return bad(
+                        &format!("bridges.pairs[{k}]"),
+                        format!("[{i}, {o}]"),
+                        &format!(
+                            "name [inner, outer] wall indices with inner < outer < {}",
+                            self.walls.len()
+                        ),
+                    );
+                }
+            }
+            if self.walls.len() < 2 {
+                return bad(
+                    "bridges",
+                    format!("{:?}", b.kind),
+                    "bridges join two walls; the scene has one",
+                );
+            }
+        }
         if self.output.samples_per_span == 0 {
             return bad(
                 "output.samples_per_span",
@@ -715,6 +813,86 @@ impl Scene {
             }),
             _ => None,
         };
-        Tube::new(walls, vdw).map_err(|e| build_err(e.to_string()))
+        let tube = Tube::new(walls, vdw).map_err(|e| build_err(e.to_string()))?;
+        match self.bridge_settings(path)? {
+            Some(b) => tube.with_bridges(b).map_err(|e| build_err(e.to_string())),
+            None => Ok(tube),
+        }
+    }
+
+    /// The bridge settings of the scene with their law resolved (see the module docs).
+    pub fn bridge_settings(&self, path: &Path) -> Result<Option<BridgeSettings>, SceneError> {
+        let Some(b) = &self.bridges else {
+            return Ok(None);
+        };
+        let value_err = |message: String| SceneError::Value {
+            path: path.to_owned(),
+            field: "bridges.params".into(),
+            value: format!("{:?}", b.params),
+            message,
+        };
+        let file_law =
+            |file: &Path, plain: bool| -> Result<(BridgeLaw, String, String), SceneError> {
+                let params = BridgeParamsFile::load(file).map_err(|e| value_err(e.to_string()))?;
+                let p = params.bridges.get(&b.kind).ok_or_else(|| {
+                    value_err(format!(
+                        "{} has no `{}` law; run `make calibrate` (or name a file that has one)",
+                        file.display(),
+                        b.kind
+                    ))
+                })?;
+                let mut law = p.law();
+                if plain {
+                    law.r0_a = p.gap_a;
+                    law.k_r_ev_per_a2 = p.plain_curvature.k_r_ev_per_a2;
+                }
+                let bytes = std::fs::read(file)
+                    .map_err(|e| value_err(format!("{}: {e}", file.display())))?;
+                Ok((
+                    law,
+                    file.display().to_string(),
+                    crate::calibration::records::sha256_hex(&bytes),
+                ))
+            };
+        let (law, file, sha) = match b.params.as_str() {
+            "paper" => {
+                let (row, _) = crate::calibration::table1::reference_for(b.kind);
+                (row.law(), None, None)
+            }
+            "calibrated" | "plain_curvature" => {
+                let file = calibrated_params_path(path).ok_or_else(|| {
+                    value_err(
+                        "calibration/bridge_params.json not found (looked in the working directory and beside the scene's directory); run `make calibrate` or set CNTQC_BRIDGE_PARAMS".into(),
+                    )
+                })?;
+                let (law, f, s) = file_law(&file, b.params == "plain_curvature")?;
+                (law, Some(f), Some(s))
+            }
+            other => {
+                let p = Path::new(other);
+                let file = if p.is_absolute() {
+                    p.to_owned()
+                } else {
+                    path.parent().unwrap_or(Path::new(".")).join(p)
+                };
+                let (law, f, s) = file_law(&file, false)?;
+                (law, Some(f), Some(s))
+            }
+        };
+        crate::shell::bridge::check_law(&law).map_err(|e| value_err(e.to_string()))?;
+        let pairs = match &b.pairs {
+            Some(p) => p.iter().map(|&[i, o]| (i, o)).collect(),
+            None => (1..self.walls.len()).map(|i| (i - 1, i)).collect(),
+        };
+        Ok(Some(BridgeSettings {
+            kind: b.kind,
+            law,
+            density: b.density,
+            pairs,
+            quadrature: b.quadrature,
+            params: b.params.clone(),
+            params_file: file,
+            params_sha256: sha,
+        }))
     }
 }

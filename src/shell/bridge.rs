@@ -492,6 +492,11 @@ pub struct BridgeSettings {
     pub pairs: Vec<(usize, usize)>,
     /// Gauss points per master span [around, along].
     pub quadrature: [usize; 2],
+    /// Where the law came from: `calibrated`, `paper`, `plain_curvature` or a file path.
+    pub params: String,
+    /// The parameter file read, and its sha256 (none for the paper preset).
+    pub params_file: Option<String>,
+    pub params_sha256: Option<String>,
 }
 
 impl BridgeSettings {

@@ -12,6 +12,10 @@
 //! the strain increment (kept until the scene step's target is reached), down to
 //! 1 / 2^max_halvings of the scene step; a failure at that size stops the run.
 //!
+//! After a converged minimisation the terms whose state changes between solves are updated
+//! (bridges longer than r_cut break, irreversibly) and the step is re-solved from that
+//! equilibrium until nothing changes ([`solve_with_updates`]).
+//!
 //! Reported per step: the energy split (relative to the relaxed unloaded state), the axial
 //! reaction F = -sum over the top clamped rows of dE/dz (eV/A, positive in compression,
 //! = dE/dDelta), iterations, evaluations and the termination reason.
@@ -98,6 +102,10 @@ pub struct StepRecord {
     pub wall_time_s: f64,
     /// Of which assembling and factoring the preconditioner (s).
     pub preconditioner_s: f64,
+    /// Bridges still holding at this state (0 without bridges).
+    pub bridges_alive: f64,
+    /// Re-solves of this state after bridges broke.
+    pub resolves: usize,
 }
 
 /// The clamp of a compression run: masks and the reference grip positions.
@@ -229,7 +237,50 @@ fn mean_at(idx: &[usize], x: &[f64]) -> f64 {
     idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64
 }
 
-/// Relax a tube without constraints (free ends or periodic cell); returns the report.
+/// Re-solves allowed for one equilibrium whose term state keeps changing (bridges breaking
+/// in a cascade); beyond it the step counts as not converged (and is retried smaller).
+pub const MAX_RESOLVES: usize = 50;
+
+/// Minimise, then update the state that changes between minimisations (bridges longer
+/// than r_cut break) and re-solve from the equilibrium until nothing changes. Returns the
+/// last report (iterations, evaluations and preconditioner time summed over the solves;
+/// `Other("...")` if the state still changed after [`MAX_RESOLVES`] re-solves) and the
+/// number of re-solves.
+pub fn solve_with_updates(
+    obj: &mut TubeObjective,
+    dofs: &mut [f64],
+    fixed: Option<&[bool]>,
+    options: &RelaxOptions,
+) -> Result<(RelaxReport, usize), LoadError> {
+    let mut report = minimize(obj, dofs, fixed, options)?;
+    let mut resolves = 0;
+    while report.termination == Termination::Converged {
+        let changed = obj.tube.update_terms(dofs, &mut obj.state)?;
+        if changed == 0 {
+            break;
+        }
+        if resolves == MAX_RESOLVES {
+            report.termination = Termination::Other(format!(
+                "the term state still changed ({changed} bridge points broke) after {MAX_RESOLVES} re-solves"
+            ));
+            break;
+        }
+        resolves += 1;
+        let next = minimize(obj, dofs, fixed, options)?;
+        report = RelaxReport {
+            iterations: report.iterations + next.iterations,
+            restarts: report.restarts + next.restarts,
+            evaluations: report.evaluations + next.evaluations,
+            preconditioner_seconds: report.preconditioner_seconds + next.preconditioner_seconds,
+            preconditioner_rebuilds: report.preconditioner_rebuilds + next.preconditioner_rebuilds,
+            ..next
+        };
+    }
+    Ok((report, resolves))
+}
+
+/// Relax a tube without constraints (free ends or periodic cell), re-solved while bridges
+/// break; returns the report.
 pub fn relax_free(
     tube: &Tube,
     state: &mut TubeState,
@@ -237,9 +288,9 @@ pub fn relax_free(
     options: &RelaxOptions,
 ) -> Result<RelaxReport, LoadError> {
     let mut obj = TubeObjective::new(tube, std::mem::take(state));
-    let report = minimize(&mut obj, dofs, None, options);
+    let outcome = solve_with_updates(&mut obj, dofs, None, options);
     *state = obj.state;
-    Ok(report?)
+    Ok(outcome?.0)
 }
 
 /// Deterministic pseudo-random numbers (splitmix64), uniform in [-1, 1).
@@ -376,6 +427,8 @@ pub fn compress(
         halvings: 0,
         wall_time_s: 0.0,
         preconditioner_s: 0.0,
+        bridges_alive: state.bridges_alive(),
+        resolves: 0,
     };
     observe(&first, &dofs);
     records.push(first);
@@ -407,15 +460,17 @@ pub fn compress(
                 );
             }
             let mut obj = TubeObjective::new(tube, state.clone());
-            let outcome = minimize(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
+            let outcome =
+                solve_with_updates(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
             let mut trial_state = obj.state;
             let evaluations = obj.evaluations;
-            let converged = matches!(&outcome, Ok(r) if r.termination == Termination::Converged);
+            let converged =
+                matches!(&outcome, Ok((r, _)) if r.termination == Termination::Converged);
             if !converged && halvings < options.max_halvings {
                 halvings += 1;
                 continue;
             }
-            let report = match outcome {
+            let (report, resolves) = match outcome {
                 Ok(r) => r,
                 Err(e) => {
                     stopped = Some(format!(
@@ -442,6 +497,8 @@ pub fn compress(
                 halvings,
                 wall_time_s: start.elapsed().as_secs_f64(),
                 preconditioner_s: report.preconditioner_seconds,
+                bridges_alive: trial_state.bridges_alive(),
+                resolves,
             };
             observe(&record, &trial);
             records.push(record);

@@ -304,6 +304,13 @@ fn provenance(
             "pairs": tube.vdw_pairs(),
             "note": "eta = C6 = 15.2 eV A^6 (Girifalco 2000); the seed paper's 1.52 is treated as a misprint (PHYSICS.md section 2)",
         })),
+        "bridges": tube.bridge_settings().map(|b| json!({
+            "settings": b,
+            "bridges_represented": tube.bridge_pairs().iter().map(|(_, g)| g.bridges()).sum::<f64>(),
+            "master": "outer wall of each pair; density = bridges per reference cell of the master",
+            "wall_energy_scales": tube.wall_scales(),
+            "units": {"r0_a": "A", "k_r_ev_per_a2": "eV/A^2", "k_theta_ev_per_rad2": "eV/rad^2", "r_cut_a": "A"},
+        })),
         "mesh": { "walls": walls, "dofs": tube.dof_count() },
         "units": {
             "length": "A", "energy": "eV", "load": "axial strain (compression positive)",
