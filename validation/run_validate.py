@@ -253,6 +253,8 @@ def run_qc(scene_path: str, seed: int, binary: Path, bin_sha: str, threads: int,
     scene_text = json.dumps(scene, indent=1) + "\n"
     write_atomic(scene_file, scene_text)
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    # `bridges.params: calibrated` must read this work tree's fit (the variant lives in the cache)
+    env.setdefault("CNTQC_BRIDGE_PARAMS", str(PARAMS))
     env.setdefault("CNTQC_CACHE", str(BL.cache_root()))
     env.setdefault("CNTQC_VENV", str(BL.cache_root() / "venv"))
     cmd = [str(binary), "run", str(scene_file), "--out", str(work), "--force", "--quiet"]
