@@ -81,7 +81,7 @@ fn coaxial_walls_carry_the_pre_strain_energy_of_every_bridge() {
     let e = energy(&t, &p, &p.di, &p.dm);
     let expected = bridges(&p, 0.01) * LAW.radial(R_OUT - R_IN).value;
     println!("coaxial: E = {e:.9} eV, N V_r(d) = {expected:.9} eV");
-    assert!((e / expected - 1.0).abs() < 2e-4, "{e} vs {expected}");
+    assert!((e / expected - 1.0).abs() < 5e-5, "{e} vs {expected}");
     // The term counts the bridges the density stands for.
     let n = t.geometry().bridges();
     assert!((n / bridges(&p, 0.01) - 1.0).abs() < 1e-12, "{n}");
@@ -102,7 +102,7 @@ fn sheared_walls_follow_the_shear_law_of_the_calibration() {
         let expected = bridges(&p, 0.01) * v;
         println!("shear u = {u}: E = {e:.6} eV, analytic {expected:.6} eV");
         assert!(
-            (e / expected - 1.0).abs() < 3e-4,
+            (e / expected - 1.0).abs() < 5e-5,
             "u = {u}: {e} vs {expected}"
         );
     }
@@ -168,7 +168,7 @@ fn master_slave_pairing_does_not_depend_on_the_meshes() {
             * (LAW.radial(r_r.hypot(r_t)).value + LAW.angular(r_t.atan2(r_r)).value);
         println!("meshes {cols:?} x {spans:?}: {e:?}; twist analytic {expected:.6}");
         assert!(
-            (e[2] / expected - 1.0).abs() < 5e-4,
+            (e[2] / expected - 1.0).abs() < 1e-4,
             "twist: {} vs {expected}",
             e[2]
         );
@@ -178,7 +178,7 @@ fn master_slave_pairing_does_not_depend_on_the_meshes() {
         for (k, v) in e.iter().enumerate() {
             let reference = results[0][k];
             assert!(
-                (v / reference - 1.0).abs() < 5e-4,
+                (v / reference - 1.0).abs() < 1e-4,
                 "{k}: {v} vs {reference}"
             );
         }
@@ -226,7 +226,7 @@ fn gradient_matches_central_differences() {
         }
         let worst = fd_check(&t, &p, &di, &dm);
         println!("{ends:?}: max |g - g_fd| / max|g| = {worst:.2e}");
-        assert!(worst < 1e-8, "{ends:?}: {worst}");
+        assert!(worst < 1e-9, "{ends:?}: {worst}");
     }
     // The reference state itself (theta = 0 exactly at the knots: the angle's derivative
     // is taken through theta / |r_perp|, finite there).
@@ -234,7 +234,7 @@ fn gradient_matches_central_differences() {
     let t = term(&p, 0.03, [2, 2]);
     let worst = fd_check(&t, &p, &p.di, &p.dm);
     println!("coaxial: {worst:.2e}");
-    assert!(worst < 1e-7, "coaxial: {worst}");
+    assert!(worst < 1e-9, "coaxial: {worst}");
 }
 
 /// The outer wall shifted sideways by `dx`: gaps from d - dx to d + dx around the tube.
@@ -254,7 +254,7 @@ fn bridges_beyond_r_cut_break_between_solves_irreversibly() {
     // Within a solve the law is smooth across r_cut: the gradient holds there.
     let worst = fd_check(&t, &p, &p.di, &dm);
     println!("across r_cut (unbroken): {worst:.2e}");
-    assert!(worst < 1e-8, "{worst}");
+    assert!(worst < 1e-9, "{worst}");
     // The update breaks exactly the points whose bridge is longer than r_cut.
     let broken = t.update(&p.inner, &p.di, &p.outer, &dm).unwrap();
     let n = t.alive().len();
@@ -264,7 +264,7 @@ fn bridges_beyond_r_cut_break_between_solves_irreversibly() {
     let after = energy(&t, &p, &p.di, &dm);
     assert!(after < before, "{after} vs {before}");
     let worst = fd_check(&t, &p, &p.di, &dm);
-    assert!(worst < 1e-8, "after breaking: {worst}");
+    assert!(worst < 1e-9, "after breaking: {worst}");
     // A second update at the same state breaks nothing more.
     assert_eq!(t.update(&p.inner, &p.di, &p.outer, &dm).unwrap(), 0);
     // Back to the coaxial state: the broken bridges stay broken.
@@ -360,7 +360,7 @@ fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
 fn quadrature_convergence_study() {
     // A rippled, sheared state of the 6 nm Fig. 4 tube's mesh (4 A spans): bridge energy
     // against the Gauss points per span. Order 2 (the paper's, the scene default) must be
-    // within 1e-3 of the converged value; print the study.
+    // within 5e-4 of the converged value; print the study.
     let p = pair([5, 11], [15, 15], AxialEnds::Open, 60.0);
     let (mut di, mut dm) = (p.di.clone(), p.dm.clone());
     map_points(&mut dm, |[x, y, z]| {
@@ -383,7 +383,7 @@ fn quadrature_convergence_study() {
         );
     }
     assert!(
-        (e[1] / best - 1.0).abs() < 1e-3,
+        (e[1] / best - 1.0).abs() < 5e-4,
         "order 2: {}",
         e[1] / best - 1.0
     );
