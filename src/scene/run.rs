@@ -169,7 +169,8 @@ pub fn initial_stiffness(
 /// Strain of the last state before the reaction first drops by more than 5 % (converged
 /// states only).
 pub fn buckling_strain(records: &[StepRecord]) -> Option<f64> {
-    records
+    let converged: Vec<&StepRecord> = records.iter().filter(|r| r.converged).collect();
+    converged
         .windows(2)
         .find(|w| {
             w[0].reaction_ev_per_a > 0.0 && w[1].reaction_ev_per_a < 0.95 * w[0].reaction_ev_per_a
@@ -279,4 +280,56 @@ pub fn run_scene(
         run,
         summary,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shell::{EnergyParts, Termination};
+
+    fn record(load: f64, reaction: f64, converged: bool) -> StepRecord {
+        StepRecord {
+            step: 0,
+            target_step: 0,
+            load,
+            energy: EnergyParts::default(),
+            reaction_ev_per_a: reaction,
+            mid_strain: load,
+            iterations: 0,
+            evaluations: 0,
+            restarts: 0,
+            converged,
+            termination: if converged {
+                Termination::Converged
+            } else {
+                Termination::MaxIterations
+            },
+            gradient_rms_ev_per_a: 0.0,
+            halvings: 0,
+            wall_time_s: 0.0,
+            preconditioner_s: 0.0,
+            bridges_alive: 0.0,
+            resolves: 0,
+        }
+    }
+
+    #[test]
+    fn buckling_strain_ignores_unconverged_states() {
+        // A failed run's unconverged last record with a low reaction is no buckling.
+        let failed = [
+            record(0.0, 0.0, true),
+            record(0.01, 10.0, true),
+            record(0.02, 20.0, true),
+            record(0.03, 5.0, false),
+        ];
+        assert_eq!(buckling_strain(&failed), None);
+        // An unconverged state between two converged ones is skipped, not compared.
+        let skipped = [
+            record(0.01, 10.0, true),
+            record(0.02, 1.0, false),
+            record(0.03, 30.0, true),
+            record(0.04, 12.0, true),
+        ];
+        assert_eq!(buckling_strain(&skipped), Some(0.03));
+    }
 }
