@@ -47,6 +47,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -182,7 +183,7 @@ def cached_lammps(o: "F4.Fig4Options") -> BL.BenchRun | None:
     """The cached run of `o` or None; nothing is run (the input hash needs the inputs)."""
     root = F4.cache_dir()
     root.mkdir(parents=True, exist_ok=True)
-    scratch = root / f".prepare-{os.getpid()}"
+    scratch = root / f".prepare-{os.getpid()}-{threading.get_ident()}"
     try:
         structure = F4.bridged_tube(o.rho if o.case == "sp3" else 0.0, o.placement_seed(),
                                     periods=o.periods) \
