@@ -280,3 +280,28 @@ fn bridges_resolve_their_law_and_reject_bad_values() {
         "{e}"
     );
 }
+
+#[test]
+fn bridge_sites_must_match_the_density_and_lie_on_the_wall() {
+    // (10,10) wall, 20 A: 20 / 2.4595 periods x 20 cells = 162.6 cells; 2 sites = 1.23 %.
+    let good = r#"{"type": "sp3", "density": 0.0123, "params": "paper", "sites": [[0.0, 5.0], [3.0, 15.0]]}"#;
+    let s = parse(&with_bridges(good)).unwrap();
+    let b = s
+        .bridge_settings(Path::new("scenes/test.json"))
+        .unwrap()
+        .unwrap();
+    assert_eq!(b.sites.as_ref().map(Vec::len), Some(2));
+    for (bridges, field) in [
+        (
+            r#"{"type": "sp3", "density": 0.01, "params": "paper", "sites": [[0.0, 5.0], [3.0, 15.0]]}"#,
+            "bridges.density",
+        ),
+        (
+            r#"{"type": "sp3", "density": 0.0123, "params": "paper", "sites": [[0.0, 5.0], [3.0, 25.0]]}"#,
+            "bridges.sites[1]",
+        ),
+    ] {
+        let e = parse(&with_bridges(bridges)).unwrap_err();
+        assert!(e.contains(field), "{bridges}: {e}");
+    }
+}

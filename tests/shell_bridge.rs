@@ -297,6 +297,7 @@ fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
         density,
         pairs: vec![(0, 1)],
         quadrature: [2, 2],
+        sites: None,
         params: "test".into(),
         params_file: None,
         params_sha256: None,
@@ -411,6 +412,7 @@ fn a_relaxation_is_re_solved_when_bridges_break() {
             density: 0.05,
             pairs: vec![(0, 1)],
             quadrature: [2, 2],
+            sites: None,
             params: "test".into(),
             params_file: None,
             params_sha256: None,
@@ -434,4 +436,51 @@ fn a_relaxation_is_re_solved_when_bridges_break() {
     assert_eq!(sb.bridges_alive(), 0.0);
     assert!(rb.iterations > rp.iterations, "a second solve ran");
     assert!((rb.energy_ev - rp.energy_ev).abs() < 1e-6 * rp.energy_ev.abs());
+}
+
+#[test]
+fn discrete_sites_are_single_bridges_with_a_correct_gradient() {
+    let p = pair([32, 64], [6, 6], AxialEnds::Periodic, 24.0);
+    let sites = [[0.3, 2.0], [-2.0, 11.7], [4.0, 23.5]];
+    let geometry = BridgeGeometry::at_sites(LAW, &p.inner, &p.outer, &sites).unwrap();
+    assert_eq!(geometry.orders(), None);
+    assert!((geometry.bridges() - 3.0).abs() < 1e-15);
+    let t = BridgeTerm::new(Arc::new(geometry));
+    // Coaxial: three bridges at the gap d; sheared by u: three times the shear law.
+    let e = energy(&t, &p, &p.di, &p.dm);
+    let expected = 3.0 * LAW.radial(R_OUT - R_IN).value;
+    println!("3 sites coaxial: {e:.9} vs {expected:.9}");
+    assert!((e / expected - 1.0).abs() < 5e-5, "{e} vs {expected}");
+    let u = 1.0;
+    let mut di = p.di.clone();
+    let n = 3 * p.inner.control_points();
+    map_points(&mut di[..n], |[x, y, z]| [x, y, z + u]);
+    let g = ShearGeometry::new(R_OUT - R_IN, u);
+    let expected = 3.0 * (LAW.radial(g.r.value).value + LAW.angular(g.theta.value).value);
+    let e = energy(&t, &p, &di, &p.dm);
+    assert!((e / expected - 1.0).abs() < 5e-5, "{e} vs {expected}");
+    // Gradient on perturbed open walls.
+    let q = pair([8, 12], [4, 5], AxialEnds::Open, 12.0);
+    let t = BridgeTerm::new(Arc::new(
+        BridgeGeometry::at_sites(
+            LAW,
+            &q.inner,
+            &q.outer,
+            &[[0.3, 0.0], [2.5, 7.1], [5.0, 12.0]],
+        )
+        .unwrap(),
+    ));
+    let mut rng = Rng::new(17);
+    let (mut di, mut dm) = (q.di.clone(), q.dm.clone());
+    for v in di.iter_mut().chain(dm.iter_mut()) {
+        *v += 0.3 * rng.sym();
+    }
+    let worst = fd_check(&t, &q, &di, &dm);
+    println!("sites, open: {worst:.2e}");
+    assert!(worst < 1e-9, "{worst}");
+    // A site outside the wall is an error naming it.
+    let e = BridgeGeometry::at_sites(LAW, &q.inner, &q.outer, &[[0.0, 1.0], [0.0, 13.0]])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("site 1"), "{e}");
 }

@@ -12,6 +12,8 @@ Comparisons (LAMMPS case <- QC scene; `gate`: its numbers decide the exit status
     sp3_calibrated  sp3        <- scenes/fig4_sp3_calibrated.json    gate
     sp3_paper       sp3        <- scenes/fig4_sp3_paper.json         reported
     sp3_plain       sp3        <- scenes/fig4_sp3_plain.json         reported
+    sp3_sites       sp3        <- scenes/fig4_sp3_sites.json         reported (the five atomistic
+                                  bridge sites as discrete bridges instead of the density)
 
 Steps: (1) when a bridged case is asked for and calibration/bridge_params.json is missing or
 stale (a record it names changed, `validate_metrics.params_staleness`), stage one
@@ -79,6 +81,7 @@ COMPARISONS = (
     Comparison("sp3_calibrated", "sp3", "scenes/fig4_sp3_calibrated.json", True, "sp3"),
     Comparison("sp3_paper", "sp3", "scenes/fig4_sp3_paper.json", False, "sp3"),
     Comparison("sp3_plain", "sp3", "scenes/fig4_sp3_plain.json", False, "sp3"),
+    Comparison("sp3_sites", "sp3", "scenes/fig4_sp3_sites.json", False, "sp3"),
 )
 
 
@@ -334,7 +337,7 @@ def ensemble_csv(ens: dict[tuple[str, str], dict]) -> str:
 
 
 COLOURS = {"nonbridged": "tab:blue", "sp3": "tab:red", "sp3_calibrated": "tab:red",
-           "sp3_paper": "tab:orange", "sp3_plain": "tab:purple"}
+           "sp3_paper": "tab:orange", "sp3_plain": "tab:purple", "sp3_sites": "tab:brown"}
 
 
 def plot(path: Path, ens: dict[tuple[str, str], dict], seeds: dict) -> None:

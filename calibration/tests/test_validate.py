@@ -235,14 +235,35 @@ def test_fig4_scenes_follow_the_dwcnt_scene():
                          ("fig4_sp3_paper", "paper"), ("fig4_sp3_plain", "plain_curvature")):
         s = json.loads((REPO / "scenes" / f"{name}.json").read_text())
         assert s["name"] == name and s["length_a"] == pytest.approx(length, abs=1e-3)
+        # Only the stopping test differs from the DWCNT scene, by design: 1e-5 instead of
+        # 1e-4 eV/A, so that no step stops on the unstable straight branch (README).
+        assert s["solver"].pop("gradient_rms_tolerance_ev_per_a") == 1e-5
         rest = {k: v for k, v in s.items() if k not in ("name", "description", "length_a",
                                                          "bridges")}
-        assert rest == {k: v for k, v in base.items() if k not in ("name", "description",
-                                                                   "length_a")}
+        expected = json.loads(json.dumps(base))
+        expected["solver"].pop("gradient_rms_tolerance_ev_per_a")
+        assert rest == {k: v for k, v in expected.items() if k not in ("name", "description",
+                                                                       "length_a")}
         if params is None:
             assert "bridges" not in s
         else:
             assert s["bridges"] == {"type": "sp3", "density": F4.DEFAULT_RHO, "params": params}
+
+
+def test_site_scene_holds_the_atomistic_bridge_sites():
+    """scenes/fig4_sp3_sites.json places its discrete bridges where the atomistic builder
+    puts them (placement seed 1): angle as built, axial position shifted by half the
+    difference between the QC reference length and the built tube's extent."""
+    s = json.loads((REPO / "scenes" / "fig4_sp3_sites.json").read_text())
+    tube = F4.bridged_tube(F4.DEFAULT_RHO, seed=1)
+    z = tube.positions[:, 2]
+    offset = 0.5 * (s["length_a"] - (z.max() - z.min()))
+    expected = sorted((b["phi_rad"], b["z_a"] - z.min() + offset) for b in tube.bridges)
+    got = sorted(tuple(x) for x in s["bridges"]["sites"])
+    assert len(got) == len(expected) == 5
+    for (p1, z1), (p2, z2) in zip(got, expected):
+        assert p1 == pytest.approx(p2, abs=1e-5) and z1 == pytest.approx(z2, abs=1e-3)
+    assert s["bridges"]["density"] == F4.DEFAULT_RHO
 
 
 def test_qc_variant_and_diagnosis():

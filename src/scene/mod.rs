@@ -374,6 +374,12 @@ pub struct BridgeSpec {
     /// tests/shell_bridge.rs: 2.5e-4 from the converged energy on a rippled state).
     #[serde(default = "default_bridge_quadrature")]
     pub quadrature: [usize; 2],
+    /// Discrete bridges instead of the density field: one per [angle around (rad), reference
+    /// axial position (A, 0..length_a)] of the outer wall of the one bridged pair (e.g. the
+    /// sites of an atomistic model); `density` must then equal their number over the outer
+    /// wall's reference cells (to 1 %), so that both descriptions state the same tube.
+    #[serde(default)]
+    pub sites: Option<Vec<[f64; 2]>>,
 }
 
 fn default_bridge_params() -> String {
@@ -701,6 +707,46 @@ impl Scene {
                     );
                 }
             }
+            if let Some(sites) = &b.sites {
+                if let Some(k) = sites.iter().position(|&[phi, z]| {
+                    !(phi.is_finite() && z.is_finite() && (0.0..=self.length_a).contains(&z))
+                }) {
+                    return bad(
+                        &format!("bridges.sites[{k}]"),
+                        format!("{:?}", sites[k]),
+                        &format!(
+                            "give [angle in rad, axial position in A within 0..{}]",
+                            self.length_a
+                        ),
+                    );
+                }
+                let pairs = b.pairs.as_ref().map_or(self.walls.len() - 1, Vec::len);
+                if pairs != 1 {
+                    return bad(
+                        "bridges.sites",
+                        format!("{} sites", sites.len()),
+                        "sites place the bridges of ONE wall pair: name it in bridges.pairs",
+                    );
+                }
+                let [n, m] = b
+                    .pairs
+                    .as_ref()
+                    .map_or(self.walls[1], |p| self.walls[p[0][1]]);
+                let lattice = ReferenceLattice::new(1.42, Chirality::new(n, m));
+                let cells =
+                    lattice.circumference() * self.length_a / (2.0 * lattice.area_per_atom());
+                let equivalent = sites.len() as f64 / cells;
+                if (b.density - equivalent).abs() > 0.01 * equivalent.max(1e-12) {
+                    return bad(
+                        "bridges.density",
+                        b.density.to_string(),
+                        &format!(
+                            "with sites it must be their number over the outer wall's reference cells: {} / {cells:.1} = {equivalent:.6}",
+                            sites.len()
+                        ),
+                    );
+                }
+            }
             if self.walls.len() < 2 {
                 return bad(
                     "bridges",
@@ -890,6 +936,7 @@ impl Scene {
             density: b.density,
             pairs,
             quadrature: b.quadrature,
+            sites: b.sites.clone(),
             params: b.params.clone(),
             params_file: file,
             params_sha256: sha,

@@ -54,6 +54,13 @@ pub enum BridgeError {
     NonFinite { point: usize },
     #[error("degenerate master surface at point {point} (x_,1 x x_,2 = 0)")]
     Degenerate { point: usize },
+    #[error("bridge site {site}: angle {phi} rad, axial position {z} A must be finite and the position within the wall's reference length 0..{length} A")]
+    Site {
+        site: usize,
+        phi: f64,
+        z: f64,
+        length: f64,
+    },
 }
 
 /// Check a bridge law for physical parameters.
@@ -98,10 +105,13 @@ struct Facing {
 pub struct BridgeGeometry {
     law: BridgeLaw,
     density: f64,
-    orders: [usize; 2],
-    points_per_element: usize,
+    /// Gauss points per master span, or `None` for bridges at discrete sites.
+    orders: Option<[usize; 2]>,
+    /// Master points in element order, with their element.
     master: Vec<QuadraturePoint>,
-    /// (rho / s_0) times the reference area carried by each master point (1/1: bridges).
+    element: Vec<usize>,
+    /// Bridges each master point stands for: (rho / s_0) times its reference area, or 1 for
+    /// a discrete site.
     weight: Vec<f64>,
     facing: Vec<Facing>,
     /// +1 when the master's x_,1 x x_,2 points towards the slave (inward), -1 otherwise.
@@ -118,10 +128,77 @@ impl BridgeGeometry {
         outer: &Wall,
         orders: [usize; 2],
     ) -> Result<Self, BridgeError> {
-        check_law(&law)?;
         if !(density.is_finite() && (0.0..1.0 / 3.0).contains(&density)) {
             return Err(BridgeError::Density(density));
         }
+        let master = outer.quadrature_points(orders)?;
+        let q = orders[0] * orders[1];
+        let element = (0..master.len()).map(|p| p / q).collect();
+        let cell_area = 2.0 * outer.density().lattice.area_per_atom();
+        let weight = master
+            .iter()
+            .map(|q| density / cell_area * q.weight)
+            .collect();
+        Self::build(
+            law,
+            density,
+            Some(orders),
+            inner,
+            outer,
+            master,
+            element,
+            weight,
+        )
+    }
+
+    /// Discrete bridges of `law`, one at each of `sites` = (angle around in rad, reference
+    /// axial position X2 in A) of the master (`outer`) wall, each joining that material point
+    /// to the facing one of `inner`: the atomistic bridges themselves rather than their
+    /// density (a short tube with a few bridges, where they act as local defects).
+    pub fn at_sites(
+        law: BridgeLaw,
+        inner: &Wall,
+        outer: &Wall,
+        sites: &[[f64; 2]],
+    ) -> Result<Self, BridgeError> {
+        let length = outer.mesh().length_a;
+        let mut placed = Vec::with_capacity(sites.len());
+        for (k, &[phi, z]) in sites.iter().enumerate() {
+            if !(phi.is_finite() && z.is_finite() && (0.0..=length).contains(&z)) {
+                return Err(BridgeError::Site {
+                    site: k,
+                    phi,
+                    z,
+                    length,
+                });
+            }
+            let theta = [
+                phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU
+                    * outer.mesh().columns as f64,
+                z / length * outer.mesh().axial_spans as f64,
+            ];
+            placed.push(outer.point_at(theta));
+        }
+        placed.sort_by_key(|(e, _)| *e);
+        let (element, master): (Vec<usize>, Vec<QuadraturePoint>) = placed.into_iter().unzip();
+        let weight = vec![1.0; master.len()];
+        let cells = outer.atoms() / 2.0;
+        let density = master.len() as f64 / cells;
+        Self::build(law, density, None, inner, outer, master, element, weight)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        law: BridgeLaw,
+        density: f64,
+        orders: Option<[usize; 2]>,
+        inner: &Wall,
+        outer: &Wall,
+        master: Vec<QuadraturePoint>,
+        element: Vec<usize>,
+        weight: Vec<f64>,
+    ) -> Result<Self, BridgeError> {
+        check_law(&law)?;
         let (ri, ro) = (inner.reference_radius(), outer.reference_radius());
         if ro <= ri {
             return Err(BridgeError::Order {
@@ -129,12 +206,6 @@ impl BridgeGeometry {
                 outer: ro,
             });
         }
-        let master = outer.quadrature_points(orders)?;
-        let cell_area = 2.0 * outer.density().lattice.area_per_atom();
-        let weight = master
-            .iter()
-            .map(|q| density / cell_area * q.weight)
-            .collect();
         // The facing point: the same fraction of the parameter range in both directions.
         let scale = [
             inner.mesh().columns as f64 / outer.mesh().columns as f64,
@@ -171,8 +242,8 @@ impl BridgeGeometry {
             law,
             density,
             orders,
-            points_per_element: orders[0] * orders[1],
             master,
+            element,
             weight,
             facing,
             sigma,
@@ -186,7 +257,8 @@ impl BridgeGeometry {
     pub fn density(&self) -> f64 {
         self.density
     }
-    pub fn orders(&self) -> [usize; 2] {
+    /// Gauss points per master span (`None`: discrete sites).
+    pub fn orders(&self) -> Option<[usize; 2]> {
         self.orders
     }
     /// Master quadrature points (one potential bridge site each).
@@ -313,16 +385,17 @@ impl BridgeTerm {
     ) {
         let g = &*self.geometry;
         let ti = inner.period(di).unwrap_or_else(Vec3::zeros);
-        let q = g.points_per_element;
-        for e in 0..outer.elements().len() {
-            if !self.alive[e * q..(e + 1) * q].iter().any(|&a| a) {
+        let mut gathered = (usize::MAX, [Vec3::zeros(); NODES]);
+        for p in 0..g.master.len() {
+            if !self.alive[p] {
                 continue;
             }
-            let xe = outer.gather(e, dm);
-            for p in e * q..(e + 1) * q {
-                if !self.alive[p] {
-                    continue;
-                }
+            let e = g.element[p];
+            if gathered.0 != e {
+                gathered = (e, outer.gather(e, dm));
+            }
+            let xe = &gathered.1;
+            {
                 let qp = &g.master[p];
                 let (mut x, mut a1, mut a2) = (Vec3::zeros(), Vec3::zeros(), Vec3::zeros());
                 for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
@@ -492,6 +565,10 @@ pub struct BridgeSettings {
     pub pairs: Vec<(usize, usize)>,
     /// Gauss points per master span [around, along].
     pub quadrature: [usize; 2],
+    /// Discrete bridges at these (angle rad, reference axial position A) points of the
+    /// master wall instead of the density field (one bridged pair only; `density` is then
+    /// the equivalent N / cells of the master, recorded).
+    pub sites: Option<Vec<[f64; 2]>>,
     /// Where the law came from: `calibrated`, `paper`, `plain_curvature` or a file path.
     pub params: String,
     /// The parameter file read, and its sha256 (none for the paper preset).

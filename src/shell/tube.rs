@@ -363,7 +363,18 @@ impl Tube {
                 });
             }
         }
-        self.bridges = if settings.density > 0.0 {
+        if settings.sites.is_some() && settings.pairs.len() != 1 {
+            let (a, b) = settings.pairs.first().copied().unwrap_or((0, 0));
+            return Err(TubeError::BridgePair {
+                a,
+                b,
+                message: format!(
+                    "bridge sites need exactly one bridged pair, the settings name {}",
+                    settings.pairs.len()
+                ),
+            });
+        }
+        self.bridges = if settings.density > 0.0 || settings.sites.is_some() {
             settings
                 .pairs
                 .iter()
@@ -374,13 +385,21 @@ impl Tube {
                         } else {
                             (b, a)
                         };
-                    BridgeGeometry::new(
-                        settings.law,
-                        settings.density,
-                        &self.walls[inner],
-                        &self.walls[outer],
-                        settings.quadrature,
-                    )
+                    match &settings.sites {
+                        Some(sites) => BridgeGeometry::at_sites(
+                            settings.law,
+                            &self.walls[inner],
+                            &self.walls[outer],
+                            sites,
+                        ),
+                        None => BridgeGeometry::new(
+                            settings.law,
+                            settings.density,
+                            &self.walls[inner],
+                            &self.walls[outer],
+                            settings.quadrature,
+                        ),
+                    }
                     .map(|g| ((inner, outer), std::sync::Arc::new(g)))
                     .map_err(|source| TubeError::Bridge { a, b, source })
                 })

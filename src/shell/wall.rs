@@ -485,6 +485,27 @@ impl Wall {
         Ok(out)
     }
 
+    /// The element holding parameter `theta` (around wrapped, along clamped to the wall) and
+    /// the basis data there, with unit weight (a point, not a quadrature point).
+    pub fn point_at(&self, theta: [f64; 2]) -> (usize, QuadraturePoint) {
+        let [b1, b2] = &self.bases;
+        let (s1, s2) = (b1.span_of(theta[0]), b2.span_of(theta[1]));
+        let t1 = theta[0].rem_euclid(self.mesh.columns as f64) - s1 as f64;
+        let t2 = match self.mesh.ends {
+            AxialEnds::Open => theta[1].clamp(0.0, self.mesh.axial_spans as f64),
+            AxialEnds::Periodic => theta[1].rem_euclid(self.mesh.axial_spans as f64),
+        } - s2 as f64;
+        let mut qp = tensor_point(
+            &b1.eval_span(s1, t1),
+            &b2.eval_span(s2, t2),
+            [s1 as f64 + t1, s2 as f64 + t2],
+            1.0,
+            self.spacing,
+        );
+        qp.weight = 1.0;
+        (s2 * self.mesh.columns + s1, qp)
+    }
+
     /// Surface positions at the points of `sampling` (from [`Wall::sampling`] of this wall).
     pub fn sample_positions(
         &self,
