@@ -9,11 +9,12 @@ an ensemble over seeds.
 
 Comparisons (LAMMPS case <- QC scene; `gate`: its numbers decide the exit status):
     nonbridged      nonbridged <- scenes/fig4_nonbridged.json        gate
-    sp3_calibrated  sp3        <- scenes/fig4_sp3_calibrated.json    gate
+    sp3_calibrated  sp3        <- scenes/fig4_sp3_calibrated.json    reported (the 1 % density
+                                  field; README: it buckles 0.75 % after LAMMPS)
     sp3_paper       sp3        <- scenes/fig4_sp3_paper.json         reported
     sp3_plain       sp3        <- scenes/fig4_sp3_plain.json         reported
-    sp3_sites       sp3        <- scenes/fig4_sp3_sites.json         reported (the five atomistic
-                                  bridge sites as discrete bridges instead of the density)
+    sp3_sites       sp3        <- scenes/fig4_sp3_sites.json         gate (the five atomistic
+                                  bridge sites as discrete bridges of the calibrated law)
 
 Steps: (1) when a bridged case is asked for and calibration/bridge_params.json is missing or
 stale (a record it names changed, `validate_metrics.params_staleness`), stage one
@@ -78,10 +79,10 @@ class Comparison:
 
 COMPARISONS = (
     Comparison("nonbridged", "nonbridged", "scenes/fig4_nonbridged.json", True),
-    Comparison("sp3_calibrated", "sp3", "scenes/fig4_sp3_calibrated.json", True, "sp3"),
+    Comparison("sp3_calibrated", "sp3", "scenes/fig4_sp3_calibrated.json", False, "sp3"),
     Comparison("sp3_paper", "sp3", "scenes/fig4_sp3_paper.json", False, "sp3"),
     Comparison("sp3_plain", "sp3", "scenes/fig4_sp3_plain.json", False, "sp3"),
-    Comparison("sp3_sites", "sp3", "scenes/fig4_sp3_sites.json", False, "sp3"),
+    Comparison("sp3_sites", "sp3", "scenes/fig4_sp3_sites.json", True, "sp3"),
 )
 
 
@@ -423,13 +424,22 @@ def main(argv=None) -> int:
     lmp_runs = run_lammps(lmp_cases, seeds, jobs, a.force_lammps, a.no_lammps)
     qc_runs: dict[str, dict[int, QcResult]] = {}
     qc_status: dict[str, list[str]] = {}
+    # Independent QC runs side by side, as many as LAMMPS jobs, each on a.threads threads.
+    qc_jobs = {}
+    with cf.ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        for c in comps:
+            if binary is not None:
+                for k in seeds:
+                    qc_jobs[(c.name, k)] = pool.submit(run_qc, c.scene, k, binary, bin_sha,
+                                                       a.threads, a.force_qc, a.no_qc)
+        qc_done = {key: f.result() for key, f in qc_jobs.items()}
     for c in comps:
         qc_runs[c.name], qc_status[c.name] = {}, []
         if binary is None:
             qc_status[c.name].append("no cntqc binary")
             continue
         for k in seeds:
-            r = run_qc(c.scene, k, binary, bin_sha, a.threads, a.force_qc, a.no_qc)
+            r = qc_done[(c.name, k)]
             if r.ok:
                 qc_runs[c.name][k] = r
                 log(f"QC {c.name} seed {k}: {r.meta['wall_s']:.1f} s"

@@ -238,10 +238,12 @@ def test_fig4_scenes_follow_the_dwcnt_scene():
         # Only the stopping test differs from the DWCNT scene, by design: 1e-5 instead of
         # 1e-4 eV/A, so that no step stops on the unstable straight branch (README).
         assert s["solver"].pop("gradient_rms_tolerance_ev_per_a") == 1e-5
+        assert s["mesh"].pop("span_a") == 2.0
         rest = {k: v for k, v in s.items() if k not in ("name", "description", "length_a",
                                                          "bridges")}
         expected = json.loads(json.dumps(base))
         expected["solver"].pop("gradient_rms_tolerance_ev_per_a")
+        expected["mesh"].pop("span_a")
         assert rest == {k: v for k, v in expected.items() if k not in ("name", "description",
                                                                        "length_a")}
         if params is None:
@@ -338,7 +340,7 @@ def test_driver_with_stand_ins(tmp_path, monkeypatch):
     assert nb["lammps_wall_s"] == pytest.approx(101.5) and nb["qc_wall_s"] > 0
     sp3 = m["cases"]["sp3_calibrated"]
     assert sp3["passes"] is None and "bridges" in sp3["qc_status"][0]
-    assert any("sp3_calibrated" in x for x in m["missing"])
+    assert any("sp3_sites" in x for x in m["missing"])  # gated, not evaluated: exit 2
     with open(out / "curves.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["model", "case", "seed", "step", "strain", "energy_ev", "converged"]
