@@ -615,10 +615,8 @@ def write_pareto(path: Path, aggs: list[dict], tubes: dict, max_err: float) -> N
                  "(o complete, x incomplete, * reference, open square: no error available)",
                  fontsize=9)
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp-{os.getpid()}.png")
-    fig.savefig(tmp)
+    M.savefig_atomic(fig, path)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 # ---- main

@@ -368,10 +368,8 @@ def plot(path: Path, ens: dict[tuple[str, str], dict], seeds: dict) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp-{os.getpid()}.png")
-    fig.savefig(tmp)
+    BM.savefig_atomic(fig, path)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 # ---- main

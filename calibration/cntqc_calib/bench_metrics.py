@@ -25,6 +25,7 @@ import csv
 import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,28 @@ K0_MAX_STRAIN = 0.01
 STIFFNESS_RATIO = 0.5
 #: Strains closer than this are the same load.
 STRAIN_TOL = 1e-9
+
+
+def converged_unique(strain: np.ndarray, keep_mask: np.ndarray,
+                     tol: float = STRAIN_TOL) -> np.ndarray:
+    """Indices of the points where `keep_mask` holds, sorted by strain, a strain met twice (to
+    `tol`) reduced to its last point (a halved step's repeat of a target)."""
+    idx = np.flatnonzero(keep_mask)
+    idx = idx[np.argsort(strain[idx], kind="stable")]
+    keep: list[int] = []
+    for i in idx:
+        if keep and abs(strain[i] - strain[keep[-1]]) < tol:
+            keep[-1] = i
+        else:
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def savefig_atomic(fig, path: Path) -> None:
+    """Save a matplotlib figure beside `path` and rename it into place (no half-written PNG)."""
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp-{os.getpid()}.png")
+    fig.savefig(tmp)
+    os.replace(tmp, path)
 
 
 @dataclass(frozen=True)
@@ -52,15 +75,7 @@ class Curve:
 
     def good(self) -> "Curve":
         """Converged points, sorted by strain, duplicates (same strain) reduced to the last."""
-        idx = np.flatnonzero(self.converged)
-        idx = idx[np.argsort(self.strain[idx], kind="stable")]
-        keep = []
-        for i in idx:
-            if keep and abs(self.strain[i] - self.strain[keep[-1]]) < STRAIN_TOL:
-                keep[-1] = i
-            else:
-                keep.append(i)
-        k = np.array(keep, dtype=int)
+        k = converged_unique(self.strain, self.converged)
         return Curve(self.strain[k], self.energy_ev[k], self.force_ev_per_a[k],
                      np.ones(len(k), bool))
 

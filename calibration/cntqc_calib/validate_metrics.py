@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_metrics import converged_unique
+
 DROP_FRACTION = 0.2
 #: k_{m-1} must exceed this times max|E| / max(s)^2 to count as a stiffness (round-off guard).
 STIFFNESS_FLOOR_REL = 1e-6
@@ -61,15 +63,7 @@ class Run:
 
     def good(self) -> tuple[np.ndarray, np.ndarray]:
         """Converged points sorted by strain; a strain met twice keeps its last point."""
-        idx = np.flatnonzero(self.converged & np.isfinite(self.energy_ev))
-        idx = idx[np.argsort(self.strain[idx], kind="stable")]
-        keep: list[int] = []
-        for i in idx:
-            if keep and abs(self.strain[i] - self.strain[keep[-1]]) < STRAIN_TOL:
-                keep[-1] = i
-            else:
-                keep.append(i)
-        k = np.array(keep, dtype=int)
+        k = converged_unique(self.strain, self.converged & np.isfinite(self.energy_ev), STRAIN_TOL)
         return self.strain[k], self.energy_ev[k]
 
 
