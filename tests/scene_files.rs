@@ -305,3 +305,22 @@ fn bridge_sites_must_match_the_density_and_lie_on_the_wall() {
         assert!(e.contains(field), "{bridges}: {e}");
     }
 }
+
+#[test]
+fn walls_too_small_for_the_lattice_are_rejected_at_load() {
+    // (1,0): the second neighbour along C_h is the atom itself; (2,0), (3,0), (1,1): second
+    // neighbours at 1.57, 2.03, 1.83 A once rolled, which the relaxation then pushes inside
+    // the 2 A cutoff. One sentence naming the wall, at load, not mid-relaxation.
+    for wall in ["[1, 0]", "[2, 0]", "[3, 0]", "[1, 1]"] {
+        let text = GOOD.replacen("[[5, 5], [10, 10]]", &format!("[{wall}]"), 1);
+        let e = parse(&text).unwrap_err();
+        assert!(
+            e.contains("walls[0]") && e.contains("too small for the lattice"),
+            "{wall}: {e}"
+        );
+    }
+    for wall in ["[2, 2]", "[4, 0]", "[5, 5]"] {
+        let text = GOOD.replacen("[[5, 5], [10, 10]]", &format!("[{wall}]"), 1);
+        parse(&text).unwrap_or_else(|e| panic!("{wall}: {e}"));
+    }
+}

@@ -79,6 +79,28 @@ impl ReferenceLattice {
         3f64.sqrt() * self.a0 * (n * n + n * m + m * m).sqrt()
     }
 
+    /// The shortest second-neighbour distance of the unrelaxed rolled-up wall (A): the six
+    /// second-neighbour vectors a0 (d_m - d_n) mapped onto the cylinder of radius |C_h| / 2 pi
+    /// as the exponential Cauchy-Born rule maps them (angle x1 / R around, x2 along; chord
+    /// 2 R sin(x1 / 2R)). The three-neighbour lattice energy needs it above the C-C cutoff
+    /// (2 A); for very small tubes it is not: 0 for (1,0), whose second neighbour along C_h
+    /// is the atom itself, 1.57 A for (2,0), 2.03 A for (3,0).
+    pub fn rolled_second_neighbour_distance(&self) -> f64 {
+        let r = self.circumference() / std::f64::consts::TAU;
+        let d = &self.bonds;
+        let mut best = f64::INFINITY;
+        for m in 0..3 {
+            for n in 0..3 {
+                if m != n {
+                    let v = d[m] - d[n];
+                    let chord = 2.0 * r * (0.5 * v.x / r).sin();
+                    best = best.min(chord.hypot(v.y));
+                }
+            }
+        }
+        best
+    }
+
     /// Number of atoms in one translational period of the (n, m) tube: 4 (n^2+nm+m^2)/d_R,
     /// d_R = gcd(2n + m, 2m + n).
     pub fn atoms_per_period(&self) -> u64 {

@@ -355,6 +355,12 @@ impl Default for OutputSpec {
     }
 }
 
+/// Smallest second-neighbour distance of the unrelaxed rolled wall that a scene accepts (A,
+/// [`ReferenceLattice::rolled_second_neighbour_distance`]): the 2 A C-C cutoff plus a margin
+/// for the relaxation, which brings second neighbours closer by about 2 % (the (3,0) tube:
+/// 2.034 A unrelaxed, 1.997 A during its relaxation, which then fails).
+pub const MIN_SECOND_NEIGHBOUR_A: f64 = 2.1;
+
 /// Covalent bridges between walls.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -513,7 +519,19 @@ impl Scene {
                     "chiral indices need n >= m >= 0 and n > 0",
                 );
             }
-            let r = ReferenceLattice::new(1.42, Chirality::new(*n, *m)).circumference();
+            let lattice = ReferenceLattice::new(1.42, Chirality::new(*n, *m));
+            let gap = lattice.rolled_second_neighbour_distance();
+            if gap < MIN_SECOND_NEIGHBOUR_A {
+                return bad(
+                    &format!("walls[{i}]"),
+                    format!("[{n}, {m}]"),
+                    &format!(
+                        "this wall is too small for the lattice: rolled to radius {:.2} A its second neighbours come {gap:.2} A apart, too close to the 2 A C-C cutoff of the three-neighbour lattice energy (at least {MIN_SECOND_NEIGHBOUR_A} A is needed: (2,2) and (4,0) are accepted, (3,0) is not)",
+                        lattice.circumference() / std::f64::consts::TAU
+                    ),
+                );
+            }
+            let r = lattice.circumference();
             if r <= previous {
                 return bad(
                     &format!("walls[{i}]"),

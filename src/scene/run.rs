@@ -19,14 +19,22 @@ use crate::units::N_PER_M_PER_EV_PER_A2;
 pub enum RunError {
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// The message carries the material error itself (not as a `source`, which would print
+    /// it twice).
     #[error("material: {0}")]
-    Material(#[from] MaterialError),
+    Material(MaterialError),
     #[error("initial relaxation: {0}")]
     Relax(LoadError),
     #[error("load stepping: {0}")]
     Load(LoadError),
     #[error("the initial free relaxation did not converge ({0}); loosen solver.relax_tolerance_ev_per_a or raise solver.max_iterations")]
     NotRelaxed(String),
+}
+
+impl From<MaterialError> for RunError {
+    fn from(e: MaterialError) -> Self {
+        Self::Material(e)
+    }
 }
 
 /// What the caller is told while a scene runs.
