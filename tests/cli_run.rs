@@ -166,3 +166,54 @@ fn a_bad_scene_fails_before_any_output() {
     );
     assert!(!out.exists() && !dir.path().join("out.partial").exists());
 }
+
+#[test]
+fn a_bridged_run_reports_its_bridges_and_their_law() {
+    let dir = TempDir::new("cli-run-bridges");
+    let scene = dir.path().join("bridged.json");
+    let text = TINY.replacen(
+        "\"length_a\": 20.0,",
+        "\"length_a\": 20.0, \"bridges\": {\"type\": \"sp3\", \"density\": 0.01},",
+        1,
+    );
+    std::fs::write(&scene, text).unwrap();
+    let out = dir.path().join("out");
+    let o = cntqc(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The law read, and the file it came from with its sha256.
+    let prov: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("provenance.json")).unwrap())
+            .unwrap();
+    let params =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration/bridge_params.json");
+    let sha = cntqc::calibration::records::sha256_hex(&std::fs::read(params).unwrap());
+    let b = &prov["bridges"];
+    assert_eq!(b["settings"]["params_sha256"].as_str(), Some(sha.as_str()));
+    assert_eq!(b["settings"]["kind"].as_str(), Some("sp3"));
+    // (10,10) over 20 A: 0.01 x 162.6 cells.
+    let n = b["bridges_represented"].as_f64().unwrap();
+    assert!((n - 1.626).abs() < 0.01, "{n}");
+    // steps.csv: bridge energy and the bridges holding.
+    let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (e, alive) = (col("energy_bridge_ev"), col("bridges_alive"));
+    let last: Vec<&str> = lines.last().unwrap().split(',').collect();
+    assert!(
+        last[e].parse::<f64>().unwrap() != 0.0,
+        "bridge energy changes under load"
+    );
+    assert!((last[alive].parse::<f64>().unwrap() - n).abs() < 1e-9);
+    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    assert!(
+        summary.contains("bridges: sp3 (calibrated law)"),
+        "{summary}"
+    );
+}

@@ -337,6 +337,23 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         "mesh: {} DOFs, {} intra-wall points, {} vdW pairs in the lists at rest\n",
         s.dofs, s.intrawall_points, s.vdw_pairs
     ));
+    if let Some(b) = r.tube.bridge_settings() {
+        let represented: f64 = r.tube.bridge_pairs().iter().map(|(_, g)| g.bridges()).sum();
+        let holding = r
+            .run
+            .records
+            .last()
+            .map_or(represented, |x| x.bridges_alive);
+        t.push_str(&format!(
+            "bridges: {} ({} law{}), {:.2} bridges between walls {:?} (outer wall master), {:.2} still holding at the last state\n",
+            b.kind,
+            b.params,
+            if b.sites.is_some() { ", at discrete sites" } else { "" },
+            represented,
+            b.pairs,
+            holding
+        ));
+    }
     t.push_str(&format!(
         "relaxed: mean radii {:?} A, grip-to-grip length {:.4} A ({} iterations, {:.2} s)\n",
         s.relaxed_mean_radii_a
