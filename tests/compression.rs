@@ -65,6 +65,17 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
     let (s, path) = scene("dwcnt_compression.json");
     let r = run(&prebuckling(s), &path);
     let (k, km, exact, flat) = report("DWCNT 6 nm", &r);
+    // The two grips' reactions balance (translation invariance), up to the residual forces
+    // on the free DOFs at the stopping test.
+    for rec in r.run.records.iter().filter(|x| x.load > 0.0) {
+        let imbalance = (rec.reaction_ev_per_a - rec.reaction_bottom_ev_per_a).abs()
+            / rec.reaction_ev_per_a.abs();
+        println!(
+            "strain {:.4}: top {:.4} eV/A, bottom {:.4} eV/A, imbalance {imbalance:.1e}",
+            rec.load, rec.reaction_ev_per_a, rec.reaction_bottom_ev_per_a
+        );
+        assert!(rec.converged && imbalance < 1e-8, "{imbalance}");
+    }
     // The middle half is the tube itself: the exact tubes to discretisation error.
     assert!((km / exact - 1.0).abs() < 0.01, "{km} vs {exact}");
     // Grip to grip, the clamped end zones stiffen the short tube a little, never soften it.

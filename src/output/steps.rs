@@ -32,6 +32,7 @@ pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
             col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
             col_f("reaction", &|r| r.reaction_ev_per_a),
             col_f("reaction_nn", &|r| r.reaction_ev_per_a * NN_PER_EV_PER_A),
+            col_f("reaction_bottom", &|r| r.reaction_bottom_ev_per_a),
             col_f("strain_mid", &|r| r.mid_strain),
             col_u("iterations", &|r| r.iterations),
             col_u("evaluations", &|r| r.evaluations as u64),

@@ -302,6 +302,7 @@ mod tests {
             load,
             energy: EnergyParts::default(),
             reaction_ev_per_a: reaction,
+            reaction_bottom_ev_per_a: reaction,
             mid_strain: load,
             iterations: 0,
             evaluations: 0,

@@ -4,7 +4,8 @@
 //! the first and last `rows` control rows of every wall are held (all three coordinates; two
 //! rows fix position and slope, i.e. a clamped edge). The bottom rows stay where the
 //! free-ended relaxation left them; the top rows of all walls move together along -z by
-//! Delta = strain L0, L0 the relaxed distance between the end rows of wall 0 (a rigid grip).
+//! Delta = strain L0, L0 the relaxed distance between the end rows, averaged over the walls (a
+//! rigid grip).
 //!
 //! Each step starts from the previous equilibrium mapped affinely to the new length (a
 //! predictor that leaves only the non-affine part to the minimiser) and is minimised by
@@ -87,6 +88,9 @@ pub struct StepRecord {
     pub energy: EnergyParts,
     /// Axial reaction on the moving grip (eV/A, positive in compression).
     pub reaction_ev_per_a: f64,
+    /// Axial reaction on the fixed grip (eV/A, positive in compression): equal to the
+    /// moving grip's at an equilibrium, up to the residual forces on the free DOFs.
+    pub reaction_bottom_ev_per_a: f64,
     /// Compressive strain of the middle half of the tube (between the control rows at a
     /// quarter and three quarters of the length, averaged over the walls): an extensometer
     /// that the end zones (clamped rows, boundary layers) do not reach.
@@ -117,7 +121,10 @@ pub struct Compression {
     /// Global z DOF indices of the top clamped rows, and their relaxed values.
     top_z: Vec<usize>,
     top_ref: Vec<f64>,
-    /// z of the bottom edge of wall 0 and the relaxed length L0 (A).
+    /// Global z DOF indices of the bottom clamped rows.
+    bottom_z: Vec<usize>,
+    /// Mean z of the bottom edges of all walls and the relaxed length L0, the mean distance
+    /// between the walls' edge rows (A).
     z_bottom: f64,
     length: f64,
     /// Global z DOF indices of the quarter and three-quarter rows of every wall, and their
@@ -134,6 +141,7 @@ impl Compression {
         }
         let mut fixed = vec![false; tube.dof_count()];
         let mut top_z = Vec::new();
+        let mut bottom_z = Vec::new();
         for (w, wall) in tube.walls().iter().enumerate() {
             if wall.mesh().ends != AxialEnds::Open {
                 return Err(LoadError::NotOpen);
@@ -153,18 +161,25 @@ impl Compression {
                     }
                     if j >= total - rows {
                         top_z.push(tube.dof_index(w, i, j, 2));
+                    } else {
+                        bottom_z.push(tube.dof_index(w, i, j, 2));
                     }
                 }
             }
         }
-        let wall = &tube.walls()[0];
-        let row_z = |j: usize| -> Vec<usize> {
-            (0..wall.mesh().columns)
-                .map(|i| tube.dof_index(0, i, j, 2))
+        // The edge rows of every wall: L0 is the mean edge-to-edge length over the walls.
+        let edge_z = |top: bool| -> Vec<usize> {
+            tube.walls()
+                .iter()
+                .enumerate()
+                .flat_map(|(w, wall)| {
+                    let j = if top { wall.rows() - 1 } else { 0 };
+                    (0..wall.mesh().columns).map(move |i| tube.dof_index(w, i, j, 2))
+                })
                 .collect()
         };
-        let z_bottom = mean_at(&row_z(0), dofs);
-        let length = mean_at(&row_z(wall.rows() - 1), dofs) - z_bottom;
+        let z_bottom = mean_at(&edge_z(false), dofs);
+        let length = mean_at(&edge_z(true), dofs) - z_bottom;
         let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
         let quarter = |f: f64| -> Vec<usize> {
             tube.walls()
@@ -190,6 +205,7 @@ impl Compression {
             rows,
             fixed,
             top_z,
+            bottom_z,
             top_ref,
             z_bottom,
             length,
@@ -199,7 +215,7 @@ impl Compression {
     pub fn fixed(&self) -> &[bool] {
         &self.fixed
     }
-    /// Relaxed length between the end rows of wall 0 (A).
+    /// Relaxed length L0 between the end rows, averaged over the walls (A).
     pub fn length_a(&self) -> f64 {
         self.length
     }
@@ -229,6 +245,13 @@ impl Compression {
     /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
     pub fn reaction(&self, grad: &[f64]) -> f64 {
         -self.top_z.iter().map(|&i| grad[i]).sum::<f64>()
+    }
+
+    /// The same at the bottom grip, +sum dE/dz over the bottom clamped rows (eV/A, positive
+    /// in compression): at an equilibrium it balances [`Self::reaction`] up to the residual
+    /// forces on the free DOFs (the energy is invariant under axial translation).
+    pub fn reaction_bottom(&self, grad: &[f64]) -> f64 {
+        self.bottom_z.iter().map(|&i| grad[i]).sum::<f64>()
     }
 }
 
@@ -373,16 +396,16 @@ pub fn seed_imperfection(
     }
 }
 
-/// Evaluate the energy split and the reaction at an equilibrium.
+/// Evaluate the energy split and the reactions (top, bottom) at an equilibrium.
 fn measure(
     tube: &Tube,
     state: &mut TubeState,
     dofs: &[f64],
     clamp: &Compression,
-) -> Result<(EnergyParts, f64), LoadError> {
+) -> Result<(EnergyParts, [f64; 2]), LoadError> {
     let mut grad = vec![0.0; dofs.len()];
     let parts = tube.energy_gradient(dofs, state, &mut grad)?;
-    Ok((parts, clamp.reaction(&grad)))
+    Ok((parts, [clamp.reaction(&grad), clamp.reaction_bottom(&grad)]))
 }
 
 /// What a compression run returns: the records, and whether it completed every scene step.
@@ -409,7 +432,7 @@ pub fn compress(
     observe: &mut dyn FnMut(&StepRecord, &[f64]),
 ) -> Result<CompressionRun, LoadError> {
     let clamp = Compression::new(tube, &dofs, rows)?;
-    let (reference, reaction0) = measure(tube, &mut state, &dofs, &clamp)?;
+    let (reference, [reaction0, bottom0]) = measure(tube, &mut state, &dofs, &clamp)?;
     let mut records = Vec::with_capacity(strains.len() + 1);
     let first = StepRecord {
         step: 0,
@@ -417,6 +440,7 @@ pub fn compress(
         load: 0.0,
         energy: EnergyParts::default(),
         reaction_ev_per_a: reaction0,
+        reaction_bottom_ev_per_a: bottom0,
         mid_strain: 0.0,
         iterations: 0,
         evaluations: 1,
@@ -480,13 +504,14 @@ pub fn compress(
                     break 'targets;
                 }
             };
-            let (parts, reaction) = measure(tube, &mut trial_state, &trial, &clamp)?;
+            let (parts, [reaction, bottom]) = measure(tube, &mut trial_state, &trial, &clamp)?;
             let record = StepRecord {
                 step: records.len(),
                 target_step: t + 1,
                 load: next,
                 energy: parts - reference,
                 reaction_ev_per_a: reaction,
+                reaction_bottom_ev_per_a: bottom,
                 mid_strain: clamp.mid_strain(&trial),
                 iterations: report.iterations,
                 evaluations: evaluations + 1,
