@@ -121,25 +121,44 @@ pub fn wall_references(
         .map(|&[n, m]| {
             let chir = Chirality::new(n, m);
             let t = relax_tube(rebo, a0, chir)?;
-            let lattice = ReferenceLattice::new(a0, chir);
-            let h = 5e-4;
-            let e = |s: f64| {
-                axially_stretched_tube(rebo, a0, chir, t.axial_stretch * (1.0 + s))
-                    .map(|t| t.energy_per_atom_ev)
-            };
-            let d2 = (e(h)? + e(-h)? - 2.0 * t.energy_per_atom_ev) / (h * h);
-            // Atoms per deformed length: circumference / (area per atom * axial stretch).
-            let atoms_per_a = lattice.circumference() / (lattice.area_per_atom() * t.axial_stretch);
             Ok(WallReference {
                 chirality: [n, m],
                 radius_a: t.radius_a,
                 axial_stretch: t.axial_stretch,
-                stiffness_ev_per_a: d2 * atoms_per_a,
+                stiffness_ev_per_a: exact_tube_stiffness(rebo, a0, chir, EXACT_STIFFNESS_STEP)?,
                 flat_formula_ev_per_a: 2.0 * std::f64::consts::PI * yt_ev * t.radius_a,
             })
         })
         .collect::<Result<Vec<_>, MaterialError>>()?;
     Ok((yt, refs))
+}
+
+/// Strain step of the central difference in [`exact_tube_stiffness`]. From a step study
+/// (`tests/exact_tube_step.rs`): the (5,5) tube's second difference is not O(h^2) clean, it
+/// drifts by 0.17 % from h = 1e-3 to 5e-4 and by 0.02 % from 2.5e-4 to 1.25e-4, and halving
+/// 1.25e-4 once more moves it by 9e-6 ((10,10): 1.2e-7). The step used before, 5e-4, put
+/// the (5,5) value 1e-3 high.
+pub const EXACT_STIFFNESS_STEP: f64 = 1.25e-4;
+
+/// Small-strain axial stiffness of the exact (homogeneous, radius-relaxed) (n, m) tube,
+/// d^2E/d(strain)^2 / L (eV/A), by a central difference of step `h` in strain about the
+/// relaxed axial stretch.
+pub fn exact_tube_stiffness(
+    rebo: &Rebo,
+    a0: f64,
+    chir: Chirality,
+    h: f64,
+) -> Result<f64, MaterialError> {
+    let t = relax_tube(rebo, a0, chir)?;
+    let lattice = ReferenceLattice::new(a0, chir);
+    let e = |s: f64| {
+        axially_stretched_tube(rebo, a0, chir, t.axial_stretch * (1.0 + s))
+            .map(|t| t.energy_per_atom_ev)
+    };
+    let d2 = (e(h)? + e(-h)? - 2.0 * t.energy_per_atom_ev) / (h * h);
+    // Atoms per deformed length: circumference / (area per atom * axial stretch).
+    let atoms_per_a = lattice.circumference() / (lattice.area_per_atom() * t.axial_stretch);
+    Ok(d2 * atoms_per_a)
 }
 
 /// dF/d(strain) at 0 by least squares F = k e + b e^2 over the states with
