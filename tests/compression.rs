@@ -95,7 +95,7 @@ fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_wi
     s.length_a = 60.0;
     let r = run(&prebuckling(s), &path);
     let (k, km, exact, flat) = report("10-wall 6 nm", &r);
-    // Measured with all wall pairs: -0.01 % from the exact isolated tubes. (With adjacent
+    // Measured with all wall pairs: +0.00 % from the exact isolated tubes. (With adjacent
     // pairs only it was +1.2 to +1.7 %: dropping the next-nearest walls is not neutral.)
     assert!((km / exact - 1.0).abs() < 0.03, "{km} vs {exact}");
     // PHYSICS.md section 7: within 3 % of 2 pi Y_s t sum R_i. Measured +1.37 %, which is

@@ -4,8 +4,8 @@
 //! the first and last `rows` control rows of every wall are held (all three coordinates; two
 //! rows fix position and slope, i.e. a clamped edge). The bottom rows stay where the
 //! free-ended relaxation left them; the top rows of all walls move together along -z by
-//! Delta = strain L0, L0 the relaxed distance between the end rows, averaged over the walls (a
-//! rigid grip).
+//! Delta = strain L0, L0 the relaxed grip-to-grip extent (lowest bottom edge row to highest
+//! top edge row over the walls, as the atomistic reference's max z - min z; a rigid grip).
 //!
 //! Each step starts from the previous equilibrium mapped affinely to the new length (a
 //! predictor that leaves only the non-affine part to the minimiser) and is minimised by
@@ -123,8 +123,8 @@ pub struct Compression {
     top_ref: Vec<f64>,
     /// Global z DOF indices of the bottom clamped rows.
     bottom_z: Vec<usize>,
-    /// Mean z of the bottom edges of all walls and the relaxed length L0, the mean distance
-    /// between the walls' edge rows (A).
+    /// z of the lowest bottom edge row and the relaxed length L0, from it to the highest top
+    /// edge row over the walls (A).
     z_bottom: f64,
     length: f64,
     /// Global z DOF indices of the quarter and three-quarter rows of every wall, and their
@@ -167,19 +167,26 @@ impl Compression {
                 }
             }
         }
-        // The edge rows of every wall: L0 is the mean edge-to-edge length over the walls.
-        let edge_z = |top: bool| -> Vec<usize> {
-            tube.walls()
-                .iter()
-                .enumerate()
-                .flat_map(|(w, wall)| {
-                    let j = if top { wall.rows() - 1 } else { 0 };
-                    (0..wall.mesh().columns).map(move |i| tube.dof_index(w, i, j, 2))
-                })
-                .collect()
+        // L0 is the grip-to-grip extent of the tube, as in the atomistic reference (max z -
+        // min z of all atoms): from the lowest bottom edge row to the highest top edge row
+        // over the walls (each edge row's mean z), not the length of one wall (the walls of
+        // a relaxed tube end up to a few tenths of an A apart).
+        let edge = |w: usize, top: bool| -> f64 {
+            let wall = &tube.walls()[w];
+            let j = if top { wall.rows() - 1 } else { 0 };
+            let idx: Vec<usize> = (0..wall.mesh().columns)
+                .map(|i| tube.dof_index(w, i, j, 2))
+                .collect();
+            mean_at(&idx, dofs)
         };
-        let z_bottom = mean_at(&edge_z(false), dofs);
-        let length = mean_at(&edge_z(true), dofs) - z_bottom;
+        let walls = tube.walls().len();
+        let z_bottom = (0..walls)
+            .map(|w| edge(w, false))
+            .fold(f64::INFINITY, f64::min);
+        let z_top = (0..walls)
+            .map(|w| edge(w, true))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let length = z_top - z_bottom;
         let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
         let quarter = |f: f64| -> Vec<usize> {
             tube.walls()
@@ -215,7 +222,7 @@ impl Compression {
     pub fn fixed(&self) -> &[bool] {
         &self.fixed
     }
-    /// Relaxed length L0 between the end rows, averaged over the walls (A).
+    /// Relaxed grip-to-grip extent L0 over the walls (A).
     pub fn length_a(&self) -> f64 {
         self.length
     }
