@@ -26,11 +26,11 @@ const TINY: &str = r#"{
   "output": { "vtu_every": 2, "samples_per_span": 1 }
 }"#;
 
-#[test]
-fn run_writes_tables_plot_provenance_and_morphologies() {
-    let dir = TempDir::new("cli-run");
-    let scene = dir.path().join("tiny.json");
-    std::fs::write(&scene, TINY).unwrap();
+/// Write `text` as scene `file` in `dir`, run it with `--out DIR/out --quiet`, require
+/// success; returns the output directory.
+fn run_quietly(dir: &TempDir, file: &str, text: &str) -> std::path::PathBuf {
+    let scene = dir.path().join(file);
+    std::fs::write(&scene, text).unwrap();
     let out = dir.path().join("out");
     let o = cntqc(&[
         "run",
@@ -40,6 +40,13 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
         "--quiet",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+#[test]
+fn run_writes_tables_plot_provenance_and_morphologies() {
+    let dir = TempDir::new("cli-run");
+    let out = run_quietly(&dir, "tiny.json", TINY);
     assert!(
         !dir.path().join("out.partial").exists(),
         "the staging directory is renamed"
@@ -131,6 +138,7 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
     assert!(points > 0 && cells > 0 && cells < points);
     assert!(vtu.contains("Name=\"radial_deviation_a\""));
     // An existing output directory is refused without --force, replaced with it.
+    let scene = dir.path().join("tiny.json");
     let again = cntqc(&[
         "run",
         scene.to_str().unwrap(),
@@ -170,22 +178,12 @@ fn a_bad_scene_fails_before_any_output() {
 #[test]
 fn a_bridged_run_reports_its_bridges_and_their_law() {
     let dir = TempDir::new("cli-run-bridges");
-    let scene = dir.path().join("bridged.json");
     let text = TINY.replacen(
         "\"length_a\": 20.0,",
         "\"length_a\": 20.0, \"bridges\": {\"type\": \"sp3\", \"density\": 0.01},",
         1,
     );
-    std::fs::write(&scene, text).unwrap();
-    let out = dir.path().join("out");
-    let o = cntqc(&[
-        "run",
-        scene.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = run_quietly(&dir, "bridged.json", &text);
     // The law read, and the file it came from with its sha256.
     let prov: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("provenance.json")).unwrap())

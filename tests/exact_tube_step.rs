@@ -6,6 +6,7 @@
 mod common;
 
 use cntqc::lattice::Chirality;
+use cntqc::material::tube::relax_tube;
 use cntqc::scene::run::{exact_tube_stiffness, EXACT_STIFFNESS_STEP};
 
 #[test]
@@ -13,7 +14,8 @@ fn exact_tube_stiffness_is_converged_in_its_step() {
     let (rebo, a0) = common::mtb_g2_material();
     for n in [5u32, 10] {
         let chir = Chirality::new(n, n);
-        let k = |h: f64| exact_tube_stiffness(rebo, *a0, chir, h).unwrap();
+        let t = relax_tube(rebo, *a0, chir).unwrap();
+        let k = |h: f64| exact_tube_stiffness(rebo, *a0, chir, &t, h).unwrap();
         let steps = [
             1e-3,
             5e-4,

@@ -50,6 +50,16 @@ fn pair(cols: [usize; 2], spans: [usize; 2], ends: AxialEnds, length: f64) -> Pa
     }
 }
 
+/// Both walls' DOFs of `p` with uniform noise of amplitude `amp` (A), seeded.
+fn perturbed(p: &Pair, amp: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = Rng::new(seed);
+    let (mut di, mut dm) = (p.di.clone(), p.dm.clone());
+    for v in di.iter_mut().chain(dm.iter_mut()) {
+        *v += amp * rng.sym();
+    }
+    (di, dm)
+}
+
 fn term(p: &Pair, density: f64, orders: [usize; 2]) -> BridgeTerm {
     BridgeTerm::new(Arc::new(
         BridgeGeometry::new(LAW, density, &p.inner, &p.outer, orders).unwrap(),
@@ -111,11 +121,7 @@ fn sheared_walls_follow_the_shear_law_of_the_calibration() {
 #[test]
 fn energy_is_frame_indifferent_and_linear_in_the_density() {
     let p = pair([10, 16], [5, 5], AxialEnds::Open, 20.0);
-    let mut rng = Rng::new(3);
-    let (mut di, mut dm) = (p.di.clone(), p.dm.clone());
-    for v in di.iter_mut().chain(dm.iter_mut()) {
-        *v += 0.2 * rng.sym();
-    }
+    let (di, dm) = perturbed(&p, 0.2, 3);
     let t1 = term(&p, 0.01, [2, 2]);
     let e1 = energy(&t1, &p, &di, &dm);
     // A rigid rotation (about an oblique axis) and translation of both walls.
@@ -219,11 +225,7 @@ fn gradient_matches_central_differences() {
     for ends in [AxialEnds::Open, AxialEnds::Periodic] {
         let p = pair([8, 12], [4, 5], ends, 12.0);
         let t = term(&p, 0.03, [2, 2]);
-        let mut rng = Rng::new(11);
-        let (mut di, mut dm) = (p.di.clone(), p.dm.clone());
-        for v in di.iter_mut().chain(dm.iter_mut()) {
-            *v += 0.3 * rng.sym();
-        }
+        let (di, dm) = perturbed(&p, 0.3, 11);
         let worst = fd_check(&t, &p, &di, &dm);
         println!("{ends:?}: max |g - g_fd| / max|g| = {worst:.2e}");
         assert!(worst < 1e-9, "{ends:?}: {worst}");
@@ -470,11 +472,7 @@ fn discrete_sites_are_single_bridges_with_a_correct_gradient() {
         )
         .unwrap(),
     ));
-    let mut rng = Rng::new(17);
-    let (mut di, mut dm) = (q.di.clone(), q.dm.clone());
-    for v in di.iter_mut().chain(dm.iter_mut()) {
-        *v += 0.3 * rng.sym();
-    }
+    let (di, dm) = perturbed(&q, 0.3, 17);
     let worst = fd_check(&t, &q, &di, &dm);
     println!("sites, open: {worst:.2e}");
     assert!(worst < 1e-9, "{worst}");

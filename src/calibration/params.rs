@@ -300,11 +300,23 @@ impl BridgeParamsFile {
 
     /// Read and check a parameter file.
     pub fn load(path: &Path) -> Result<Self, ParamsError> {
+        Self::load_with_sha256(path).map(|(file, _)| file)
+    }
+
+    /// Read and check a parameter file; also the sha256 of the bytes read (for provenance:
+    /// the file is read once).
+    pub fn load_with_sha256(path: &Path) -> Result<(Self, String), ParamsError> {
         let text = std::fs::read_to_string(path).map_err(|cause| ParamsError::Io {
             path: path.to_owned(),
             cause,
         })?;
-        let file: Self = serde_json::from_str(&text).map_err(|e| ParamsError::Json {
+        let sha = super::records::sha256_hex(text.as_bytes());
+        Self::parse(&text, path).map(|file| (file, sha))
+    }
+
+    /// Parse and check parameter-file text; `path` names it in errors.
+    fn parse(text: &str, path: &Path) -> Result<Self, ParamsError> {
+        let file: Self = serde_json::from_str(text).map_err(|e| ParamsError::Json {
             path: path.to_owned(),
             line: e.line(),
             column: e.column(),

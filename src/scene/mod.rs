@@ -897,7 +897,8 @@ impl Scene {
         };
         let file_law =
             |file: &Path, plain: bool| -> Result<(BridgeLaw, String, String), SceneError> {
-                let params = BridgeParamsFile::load(file).map_err(|e| value_err(e.to_string()))?;
+                let (params, sha) = BridgeParamsFile::load_with_sha256(file)
+                    .map_err(|e| value_err(e.to_string()))?;
                 let p = params.bridges.get(&b.kind).ok_or_else(|| {
                     value_err(format!(
                         "{} has no `{}` law; run `make calibrate` (or name a file that has one)",
@@ -910,13 +911,7 @@ impl Scene {
                     law.r0_a = p.gap_a;
                     law.k_r_ev_per_a2 = p.plain_curvature.k_r_ev_per_a2;
                 }
-                let bytes = std::fs::read(file)
-                    .map_err(|e| value_err(format!("{}: {e}", file.display())))?;
-                Ok((
-                    law,
-                    file.display().to_string(),
-                    crate::calibration::records::sha256_hex(&bytes),
-                ))
+                Ok((law, file.display().to_string(), sha))
             };
         let (law, file, sha) = match b.params.as_str() {
             "paper" => {

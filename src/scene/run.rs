@@ -8,7 +8,7 @@ use std::time::Instant;
 use super::{LoadingSpec, Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::sheet::{relaxed_bond_length, Sheet};
-use crate::material::tube::{axially_stretched_tube, relax_tube};
+use crate::material::tube::{axially_stretched_tube, relax_tube, RelaxedTube};
 use crate::material::MaterialError;
 use crate::potential::Rebo;
 use crate::shell::loading::{compress, relax_free, CompressionRun, LoadError, StepRecord};
@@ -125,7 +125,7 @@ pub fn wall_references(
                 chirality: [n, m],
                 radius_a: t.radius_a,
                 axial_stretch: t.axial_stretch,
-                stiffness_ev_per_a: exact_tube_stiffness(rebo, a0, chir, EXACT_STIFFNESS_STEP)?,
+                stiffness_ev_per_a: exact_tube_stiffness(rebo, a0, chir, &t, EXACT_STIFFNESS_STEP)?,
                 flat_formula_ev_per_a: 2.0 * std::f64::consts::PI * yt_ev * t.radius_a,
             })
         })
@@ -142,14 +142,14 @@ pub const EXACT_STIFFNESS_STEP: f64 = 1.25e-4;
 
 /// Small-strain axial stiffness of the exact (homogeneous, radius-relaxed) (n, m) tube,
 /// d^2E/d(strain)^2 / L (eV/A), by a central difference of step `h` in strain about the
-/// relaxed axial stretch.
+/// relaxed tube `t` ([`relax_tube`] of the same tube).
 pub fn exact_tube_stiffness(
     rebo: &Rebo,
     a0: f64,
     chir: Chirality,
+    t: &RelaxedTube,
     h: f64,
 ) -> Result<f64, MaterialError> {
-    let t = relax_tube(rebo, a0, chir)?;
     let lattice = ReferenceLattice::new(a0, chir);
     let e = |s: f64| {
         axially_stretched_tube(rebo, a0, chir, t.axial_stretch * (1.0 + s))

@@ -359,19 +359,13 @@ impl BridgeTerm {
     }
 
     fn check(&self, inner: &Wall, di: &[f64], outer: &Wall, dm: &[f64]) -> Result<(), BridgeError> {
-        for (what, w, d) in [
-            ("the inner DOF vector", inner, di),
-            ("the outer DOF vector", outer, dm),
-        ] {
-            if d.len() != w.dof_count() {
-                return Err(BridgeError::Length {
-                    what,
-                    expected: w.dof_count(),
-                    got: d.len(),
-                });
-            }
-        }
-        Ok(())
+        check_lengths(
+            ["the inner DOF vector", "the outer DOF vector"],
+            inner,
+            di,
+            outer,
+            dm,
+        )
     }
 
     /// Visit every unbroken master point, element by element.
@@ -395,31 +389,29 @@ impl BridgeTerm {
                 gathered = (e, outer.gather(e, dm));
             }
             let xe = &gathered.1;
-            {
-                let qp = &g.master[p];
-                let (mut x, mut a1, mut a2) = (Vec3::zeros(), Vec3::zeros(), Vec3::zeros());
-                for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
-                    x += xk * *v;
-                    a1 += xk * g[0];
-                    a2 += xk * g[1];
-                }
-                let f = &g.facing[p];
-                let mut xs = Vec3::zeros();
-                for k in 0..NODES {
-                    let i = 3 * f.nodes[k];
-                    let y = Vec3::new(di[i], di[i + 1], di[i + 2]) + ti * f.wraps[k] as f64;
-                    xs += y * f.value[k];
-                }
-                visit(&Visit {
-                    point: p,
-                    element: e,
-                    qp,
-                    x,
-                    a1,
-                    a2,
-                    xs,
-                });
+            let qp = &g.master[p];
+            let (mut x, mut a1, mut a2) = (Vec3::zeros(), Vec3::zeros(), Vec3::zeros());
+            for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
+                x += xk * *v;
+                a1 += xk * g[0];
+                a2 += xk * g[1];
             }
+            let f = &g.facing[p];
+            let mut xs = Vec3::zeros();
+            for k in 0..NODES {
+                let i = 3 * f.nodes[k];
+                let y = Vec3::new(di[i], di[i + 1], di[i + 2]) + ti * f.wraps[k] as f64;
+                xs += y * f.value[k];
+            }
+            visit(&Visit {
+                point: p,
+                element: e,
+                qp,
+                x,
+                a1,
+                a2,
+                xs,
+            });
         }
     }
 
@@ -460,15 +452,14 @@ impl BridgeTerm {
         gm: &mut [f64],
     ) -> Result<f64, BridgeError> {
         self.check(inner, di, outer, dm)?;
-        if gi.len() != di.len() || gm.len() != dm.len() {
-            return Err(BridgeError::Length {
-                what: "a gradient buffer",
-                expected: di.len().max(dm.len()),
-                got: gi.len().min(gm.len()),
-            });
-        }
+        check_lengths(
+            ["the inner gradient", "the outer gradient"],
+            inner,
+            gi,
+            outer,
+            gm,
+        )?;
         let g = &*self.geometry;
-        let ti = inner.period_offset();
         let mut energy = 0.0;
         let mut failure = None;
         let mut local = [Vec3::zeros(); NODES];
@@ -499,20 +490,7 @@ impl BridgeTerm {
                 *l += c1 * g[0] + c2 * g[1] - gr * *v;
             }
             let f = &g.facing[p];
-            for k in 0..NODES {
-                let i = 3 * f.nodes[k];
-                let v = gr * f.value[k];
-                for d in 0..3 {
-                    gi[i + d] += v[d];
-                }
-                if let (Some(t), w) = (ti, f.wraps[k]) {
-                    if w != 0 {
-                        for d in 0..3 {
-                            gi[t + d] += w as f64 * v[d];
-                        }
-                    }
-                }
-            }
+            inner.scatter_point_add(&f.nodes, &f.wraps, &f.value, gr, gi);
         });
         flush(current, &mut local, gm);
         match failure {
@@ -543,6 +521,26 @@ impl BridgeTerm {
         }
         Ok(broken.len())
     }
+}
+
+/// Both walls' vectors (DOFs or gradients, named by `what`) have the walls' DOF counts.
+fn check_lengths(
+    what: [&'static str; 2],
+    inner: &Wall,
+    di: &[f64],
+    outer: &Wall,
+    dm: &[f64],
+) -> Result<(), BridgeError> {
+    for (what, w, d) in [(what[0], inner, di), (what[1], outer, dm)] {
+        if d.len() != w.dof_count() {
+            return Err(BridgeError::Length {
+                what,
+                expected: w.dof_count(),
+                got: d.len(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Why master point `point` could not be evaluated.

@@ -547,9 +547,7 @@ impl Tube {
     /// The energy at `dofs`, split by term.
     pub fn energy(&self, dofs: &[f64], state: &mut TubeState) -> Result<EnergyParts, TubeError> {
         self.check(dofs)?;
-        let locals: Vec<Vec<f64>> = (0..self.walls.len())
-            .map(|i| self.wall_dofs(i, dofs))
-            .collect();
+        let locals = self.wall_locals(dofs);
         let mut parts = EnergyParts::default();
         for (i, w) in self.walls.iter().enumerate() {
             let e = compute_wall_energy(w, &locals[i], &mut state.eta[i])
@@ -584,9 +582,7 @@ impl Tube {
                 got: grad.len(),
             });
         }
-        let locals: Vec<Vec<f64>> = (0..self.walls.len())
-            .map(|i| self.wall_dofs(i, dofs))
-            .collect();
+        let locals = self.wall_locals(dofs);
         let mut wall_grads: Vec<Vec<f64>> = locals.iter().map(|x| vec![0.0; x.len()]).collect();
         let mut parts = EnergyParts::default();
         for (i, w) in self.walls.iter().enumerate() {
@@ -626,13 +622,26 @@ impl Tube {
     /// (0: the equilibrium stands; otherwise re-solve it with the new state).
     pub fn update_terms(&self, dofs: &[f64], state: &mut TubeState) -> Result<usize, TubeError> {
         self.check(dofs)?;
+        let locals = self.wall_locals(dofs);
         let mut changed = 0;
         for ((a, b), term) in &mut state.terms {
             let (a, b) = (*a, *b);
-            let (da, db) = (self.wall_dofs(a, dofs), self.wall_dofs(b, dofs));
-            changed += term.update((a, b), &self.walls[a], &da, &self.walls[b], &db)?;
+            changed += term.update(
+                (a, b),
+                &self.walls[a],
+                &locals[a],
+                &self.walls[b],
+                &locals[b],
+            )?;
         }
         Ok(changed)
+    }
+
+    /// Every wall's own DOF vector ([`Tube::wall_dofs`]), once per evaluation.
+    fn wall_locals(&self, dofs: &[f64]) -> Vec<Vec<f64>> {
+        (0..self.walls.len())
+            .map(|i| self.wall_dofs(i, dofs))
+            .collect()
     }
 
     /// Mean distance of each wall's quadrature points from the z axis through the wall's

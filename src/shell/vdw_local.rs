@@ -587,21 +587,13 @@ fn scatter_side(
         }
         own.scatter_add(e, &local, g_own);
     }
-    let t_off = other.period_offset();
     for t in terms.iter().flatten() {
-        for k in 0..NODES {
-            let f = t.foot_force * t.foot.value[k];
-            let i = 3 * t.foot.nodes[k];
-            for d in 0..3 {
-                g_other[i + d] += f[d];
-            }
-            if let (Some(to), w) = (t_off, t.foot.wraps[k]) {
-                if w != 0 {
-                    for d in 0..3 {
-                        g_other[to + d] += w as f64 * f[d];
-                    }
-                }
-            }
-        }
+        other.scatter_point_add(
+            &t.foot.nodes,
+            &t.foot.wraps,
+            &t.foot.value,
+            t.foot_force,
+            g_other,
+        );
     }
 }

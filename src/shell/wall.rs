@@ -348,8 +348,34 @@ impl Wall {
     /// Add an element's nodal gradient into the global one (chain rule through T).
     pub fn scatter_add(&self, e: usize, local: &[Vec3; NODES], grad: &mut [f64]) {
         let el = &self.elements[e];
+        self.scatter_nodes(&el.nodes, &el.wraps, local, grad);
+    }
+
+    /// Add a force `f` acting at the surface point with basis values `value` on control
+    /// points `nodes` (periodic images `wraps`) into the DOF gradient: f N_k at each node.
+    pub fn scatter_point_add(
+        &self,
+        nodes: &[usize; NODES],
+        wraps: &[i32; NODES],
+        value: &[f64; NODES],
+        f: Vec3,
+        grad: &mut [f64],
+    ) {
+        let local: [Vec3; NODES] = std::array::from_fn(|k| f * value[k]);
+        self.scatter_nodes(nodes, wraps, &local, grad);
+    }
+
+    /// Add nodal gradients `local` of control points `nodes` (periodic images `wraps`) into
+    /// the global one (chain rule through T).
+    fn scatter_nodes(
+        &self,
+        nodes: &[usize; NODES],
+        wraps: &[i32; NODES],
+        local: &[Vec3; NODES],
+        grad: &mut [f64],
+    ) {
         let t = self.period_offset();
-        for ((g, &node), &w) in local.iter().zip(&el.nodes).zip(&el.wraps) {
+        for ((g, &node), &w) in local.iter().zip(nodes).zip(wraps) {
             let i = 3 * node;
             for d in 0..3 {
                 grad[i + d] += g[d];
