@@ -48,10 +48,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .fixtures_compression import COMPRESSION_DECK, _check_slabs
-from .decks import check_variables
-from .fixtures_lmp import DECKS_DIR, DeckFailed, read_logged_deck
-from .fixtures_multiwall import coaxial_tube
+from .decks import DECK_DIR, check_variables
+from .fixtures.compression import COMPRESSION_DECK, _check_slabs
+from .fixtures.lmp import DeckFailed, read_logged_deck
+from .fixtures.multiwall import coaxial_tube
 from .lammps import find_lmp, first_executable, lammps_info, sha256
 from .potential import potential_file
 from .vdw_table import TaperedLJ, write_table
@@ -249,7 +249,7 @@ def prepare(case: Case, s: Settings, scratch: Path, structure=None) -> Prepared:
         table = write_table(scratch / "vdw.table", TaperedLJ(), TABLE_POINTS, TABLE_R_MIN_A)
         files["vdw.table"] = table.path.read_bytes()
     variables = deck_variables(case, s, tube.n_walls, getattr(tube, "extra_types", 0))
-    deck_text = (DECKS_DIR / COMPRESSION_DECK).read_text()
+    deck_text = (DECK_DIR / COMPRESSION_DECK).read_text()
     h = input_hash(deck_text, files, variables, s.nprocs, info.version)
     return Prepared(case, s, variables, files, h, len(tube.positions), info.version,
                     info.executable, pot.sha256)
@@ -345,9 +345,9 @@ def _curve_csv(curve: list[dict]) -> str:
 def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
     s = p.settings
     mpirun = find_mpirun(p.lmp)
-    check_variables(DECKS_DIR / COMPRESSION_DECK, p.variables)
+    check_variables(DECK_DIR / COMPRESSION_DECK, p.variables)
     cmd = [str(mpirun), "-np", str(s.nprocs), str(p.lmp), "-in",
-           str(DECKS_DIR / COMPRESSION_DECK), "-log", "compression.log", "-nocite", "-nonbuf"]
+           str(DECK_DIR / COMPRESSION_DECK), "-log", "compression.log", "-nocite", "-nonbuf"]
     for k, v in p.variables.items():
         cmd += ["-var", k, str(v)]
     (work / "command.txt").write_text(" ".join(cmd) + "\n")
@@ -433,7 +433,7 @@ def _execute(p: Prepared, work: Path, quiet: bool) -> tuple[dict, list[dict]]:
         "lammps_executable": str(p.lmp),
         "mpirun": str(mpirun),
         "deck": COMPRESSION_DECK,
-        "deck_sha256": sha256(DECKS_DIR / COMPRESSION_DECK),
+        "deck_sha256": sha256(DECK_DIR / COMPRESSION_DECK),
         "potential": {"file": "CH.mtb-g2.rebo", "cutoff": "mtb-g2",
                       "sha256": p.potential_sha256,
                       "source": "CH.rebo of the installed LAMMPS, rcmin_CC raised to 2.0"},

@@ -86,12 +86,13 @@ def check_variables(deck: Path, variables: dict[str, object]) -> None:
 
 
 def lmp_command(lmp: Path, deck_name: str, variables: dict[str, object],
-                log_name: str = "log.lammps") -> list[str]:
-    """`lmp -in deck -var NAME VALUE ... -log log -screen none` (run in the run directory)."""
+                log_name: str = "log.lammps", *, nonbuf: bool = True) -> list[str]:
+    """`lmp -in deck -var NAME VALUE ... -log log -screen none -nocite [-nonbuf]` (run in the
+    run directory; `-nonbuf` for a log that is followed while it grows)."""
     cmd = [str(lmp), "-in", deck_name]
     for name, value in variables.items():
         text = str(value)
         if not text or any(c.isspace() for c in text):
             raise DeckError(f"-var {name} {text!r}: values must be non-empty without spaces")
         cmd += ["-var", name, text]
-    return cmd + ["-log", log_name, "-screen", "none", "-nocite", "-nonbuf"]
+    return cmd + ["-log", log_name, "-screen", "none", "-nocite"] + (["-nonbuf"] if nonbuf else [])

@@ -50,8 +50,8 @@ import numpy as np
 
 from . import bench_lammps as BL
 from .build import BridgeSpec, _neighbours, _orientation, preplace_sp3
-from .fixtures_geometry import read_dump_series, write_lammps_data
-from .fixtures_multiwall import coaxial_tube
+from .fixtures.geometry import read_dump_series, write_lammps_data
+from .fixtures.multiwall import coaxial_tube
 
 WALLS = ((5, 5), (10, 10))
 PERIODS = 25

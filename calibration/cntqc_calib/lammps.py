@@ -1,4 +1,5 @@
-"""Locating the LAMMPS executable and the potential files of the installed LAMMPS package."""
+"""Locating the LAMMPS executable and the potential files of the installed LAMMPS package;
+one synchronous LAMMPS run (`run_once`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import shutil
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+
+from .decks import check_variables, lmp_command
 
 
 class LammpsNotFound(RuntimeError):
@@ -75,3 +78,16 @@ def potentials_dir() -> Path:
 
 def sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run_once(lmp: Path, deck: Path, variables: dict[str, object], workdir: Path,
+             log: Path) -> subprocess.CompletedProcess:
+    """Run `deck` once in `workdir` and wait for it, serial and without a time limit: the
+    command of `decks.lmp_command` (log buffered: nothing follows it), each `-var` first
+    checked against the deck's `variable ... index` tunables (DeckError). Returns the finished
+    process (stdout and stderr as text); the caller reports a failure, with the log."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    check_variables(deck, variables)
+    cmd = lmp_command(lmp, str(deck), variables, str(log), nonbuf=False)
+    return subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, check=False)

@@ -7,6 +7,7 @@ test_lammps_runs.py.
 from __future__ import annotations
 
 import json
+import re
 import stat
 import sys
 
@@ -114,4 +115,6 @@ def test_done_marker_records_the_hash(fake, tmp_path):
     res = Executor(info, tmp_path / "runs").run(_job(data, pot))
     done = json.loads((res.run_dir / DONE_FILE).read_text())
     assert done["input_hash"] == res.input_hash == res.run_dir.name
-    assert done["lammps_version"] == "fake 1" and "git_revision" in done and "date" in done
+    assert done["lammps_version"] == "fake 1" and "date" in done
+    # the one git_revision, also the fixtures': HEAD, `-dirty` on a modified tree
+    assert re.fullmatch(r"[0-9a-f]{40}(-dirty)?|unknown", done["git_revision"])

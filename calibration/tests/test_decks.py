@@ -8,6 +8,7 @@ import pytest
 
 from cntqc_calib.decks import (DeckError, check_variables, deck_path, index_variables,
                                lmp_command, undefined_variables)
+from cntqc_calib.lammps import run_once
 from cntqc_calib.runner import DUMP_NAME, _relax_variables
 
 KINDS = ("relax", "pull", "shear")
@@ -125,3 +126,12 @@ def test_lmp_command():
     assert cmd[cmd.index("-screen") + 1] == "none"
     with pytest.raises(DeckError, match="without spaces"):
         lmp_command("lmp", "pull.lmp", {"potential": "/my dir/CH.rebo"})
+    assert cmd[-1] == "-nonbuf"
+    assert "-nonbuf" not in lmp_command("lmp", "pull.lmp", {}, nonbuf=False)
+
+
+def test_run_once_checks_the_variables_before_it_starts_lmp(tmp_path):
+    # no executable at that path: a started process would raise FileNotFoundError
+    with pytest.raises(DeckError, match="no `variable NAME index ...` line for max_disp"):
+        run_once(tmp_path / "no-lmp", deck_path("pull"), {"max_disp": "3"}, tmp_path / "w",
+                 tmp_path / "w" / "log.lammps")

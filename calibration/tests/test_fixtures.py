@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from cntqc_calib import fixtures
-from cntqc_calib.fixtures_common import stress_2d, write_json_atomic
-from cntqc_calib.fixtures_geometry import (
+from cntqc_calib.fixtures.common import stress_2d, write_json_atomic
+from cntqc_calib.fixtures.geometry import (
     SQRT3, affine_map, atoms_per_period, bond_lengths, bond_vectors_a, check_homogeneous_state,
     deformation_gradient, ideal_period, ideal_radius, inner_shift, neighbour_distances,
     read_dump, sheet_cell, sheet_supercell,
 )
-from cntqc_calib.fixtures_sheet import pk2_from_cauchy
+from cntqc_calib.fixtures.sheet import pk2_from_cauchy
 
 FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
 CUTOFFS = ("mtb-g2", "stock")
@@ -333,8 +333,8 @@ def _lmp_available() -> bool:
 
 @pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with pair_style rebo not found")
 def test_sheet_relaxation_reproduces_fixture(tmp_path):
-    from cntqc_calib.fixtures_common import Context
-    from cntqc_calib.fixtures_sheet import sheet_fixture
+    from cntqc_calib.fixtures.common import Context
+    from cntqc_calib.fixtures.sheet import sheet_fixture
     from cntqc_calib.lammps import lammps_info
 
     ctx = Context(lammps_info(), tmp_path, "pytest", "test")

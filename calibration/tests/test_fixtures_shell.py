@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from cntqc_calib import fixtures
-from cntqc_calib.fixtures_compression import (
+from cntqc_calib.fixtures.compression import (
     buckling_point, centreline_deflection, energy_drops, force_drops, stiffness,
 )
-from cntqc_calib.fixtures_geometry import read_dump_series
-from cntqc_calib.fixtures_multiwall import coaxial_tube
+from cntqc_calib.fixtures.geometry import read_dump_series
+from cntqc_calib.fixtures.multiwall import coaxial_tube
 from cntqc_calib.lammps_log import TruncatedLog
 
 FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
@@ -108,7 +108,7 @@ needs_lmp = pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with r
 
 @pytest.fixture(scope="module")
 def ctx(tmp_path_factory):
-    from cntqc_calib.fixtures_common import Context
+    from cntqc_calib.fixtures.common import Context
     from cntqc_calib.lammps import lammps_info
 
     return Context(lammps_info(), tmp_path_factory.mktemp("shell_fixtures"), "pytest", "test")
@@ -116,7 +116,7 @@ def ctx(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_dwcnt(ctx):
-    from cntqc_calib.fixtures_multiwall import dwcnt_vdw_fixture
+    from cntqc_calib.fixtures.multiwall import dwcnt_vdw_fixture
 
     # 4 periods (9.9 A, shorter than the LJ cutoff: images count), a loose tolerance
     return dwcnt_vdw_fixture(ctx, "mtb-g2", periods=4, ftol=1e-2, cycles=1, dense_points=40000)
@@ -124,7 +124,7 @@ def tiny_dwcnt(ctx):
 
 @pytest.fixture(scope="module")
 def tiny_compression(ctx):
-    from cntqc_calib.fixtures_compression import swcnt_compression_fixture
+    from cntqc_calib.fixtures.compression import swcnt_compression_fixture
 
     return swcnt_compression_fixture(ctx, "mtb-g2", periods=4, max_strain=0.0025)
 
@@ -195,7 +195,7 @@ def test_tiny_compression_run(tiny_compression):
 
 @needs_lmp
 def test_truncated_log_names_the_file(ctx, tiny_compression, tmp_path):
-    from cntqc_calib.fixtures_lmp import read_logged_deck
+    from cntqc_calib.fixtures.lmp import read_logged_deck
 
     log = ctx.workdir / "mtb-g2" / "compression" / "perfect.log"
     lines = log.read_text().splitlines()
@@ -271,10 +271,9 @@ def test_committed_swcnt_compression():
 
 @pytest.mark.parametrize("deck", ["fixture_multiwall_relax.lmp", "fixture_compression.lmp"])
 def test_fixture_decks(deck):
-    from cntqc_calib.decks import index_variables, undefined_variables
-    from cntqc_calib.fixtures_lmp import DECKS_DIR
+    from cntqc_calib.decks import DECK_DIR, index_variables, undefined_variables
 
-    text = (DECKS_DIR / deck).read_text()
+    text = (DECK_DIR / deck).read_text()
     assert text.startswith("# cntqc fixture deck: ")
     assert undefined_variables(text) == set()
     v = index_variables(text)

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from cntqc_calib import fixtures
-from cntqc_calib.fixtures_geometry import atoms_per_period
-from cntqc_calib.fixtures_tube_strain import (
+from cntqc_calib.fixtures.geometry import atoms_per_period
+from cntqc_calib.fixtures.tube_strain import (
     BAR_A3_TO_EV, DEFINITIONS, axial_force, central_second_difference, extrapolate_to_zero,
     secant_stiffness, stiffness_table, symmetric_steps,
 )
@@ -195,8 +195,8 @@ needs_lmp = pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with p
 
 @needs_lmp
 def test_tiny_run_has_the_fixture_schema(tmp_path):
-    from cntqc_calib.fixtures_common import Context, write_json_atomic
-    from cntqc_calib.fixtures_tube_strain import tube_strain_fixture
+    from cntqc_calib.fixtures.common import Context, write_json_atomic
+    from cntqc_calib.fixtures.tube_strain import tube_strain_fixture
     from cntqc_calib.lammps import lammps_info
 
     ctx = Context(lammps_info(), tmp_path / "work", "pytest", "test")
