@@ -117,6 +117,60 @@ fn preconditioned_path_matches_plain_lbfgs_with_fewer_evaluations() {
         evals(&plain),
         evals(&pre)
     );
-    // Measured 76 against 162 (the first clamped step rebuilds P and takes the most).
-    assert!(evals(&pre) * 4 < evals(&plain) * 3);
+    // Measured 30 against 162 (76 before the rigid-body motions were projected out of the
+    // free relaxation's P^-1, which took 150 evaluations with the band ordering).
+    assert!(evals(&pre) * 3 < evals(&plain));
+}
+
+/// A rebuild at a new geometry reuses the symbolic factorisation (the pattern depends on the
+/// tube and the mask only) and gives the same P^-1 as a fresh build there; the ordering is
+/// the one with the smaller factor: the axial band on a tube long against its girth, AMD on
+/// a short one.
+#[test]
+fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() {
+    use cntqc::shell::precond::Ordering;
+    let (rebo, a0) = common::mtb_g2_material();
+    let path = Path::new("test");
+    let mut fills = Vec::new();
+    // A (30,30)/(35,35) ring 9 A long (girth 130-150 A), and the DWCNT 60 A long.
+    for (walls, length_a) in [
+        (vec![[30, 30], [35, 35]], 9.0),
+        (vec![[5, 5], [10, 10]], 60.0),
+    ] {
+        let mut s = scene(VdwModel::Local, PreconditionerKind::Shell);
+        s.walls = walls;
+        s.length_a = length_a;
+        let tube = s.build(rebo, *a0, path).unwrap();
+        let (_, refs) = cntqc::scene::run::wall_references(rebo, *a0, &s.walls).unwrap();
+        let radii: Vec<f64> = refs.iter().map(|w| w.radius_a).collect();
+        let x = tube.cylinders(&radii, refs[0].axial_stretch);
+        let n = x.len();
+        let fixed: Vec<bool> = (0..n).map(|i| i < 3 * 40).collect();
+        let p = ShellPreconditioner::new(&tube, &x, Some(&fixed)).unwrap();
+        let mut rng = Rng::new(5);
+        let y: Vec<f64> = x.iter().map(|v| v + 0.05 * rng.sym()).collect();
+        let again = p.rebuild(&tube, &y, Some(&fixed)).unwrap();
+        let fresh = ShellPreconditioner::new(&tube, &y, Some(&fixed)).unwrap();
+        assert!(again.shares_symbolic(&p) && !fresh.shares_symbolic(&p));
+        assert_eq!(again.ordering(), fresh.ordering());
+        let g: Vec<f64> = (0..n)
+            .map(|i| if fixed[i] { 0.0 } else { rng.sym() })
+            .collect();
+        let (a, b, c) = (again.apply(&g), fresh.apply(&g), p.apply(&g));
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let diff = |u: &[f64], v: &[f64]| {
+            norm(&u.iter().zip(v).map(|(x, y)| x - y).collect::<Vec<_>>()) / norm(v)
+        };
+        println!(
+            "L = {length_a} A: {:?}, {} nonzeros in L; rebuild vs fresh {:.1e}, vs the old geometry {:.1e}",
+            p.ordering(),
+            p.factor_nonzeros(),
+            diff(&a, &b),
+            diff(&c, &b)
+        );
+        assert!(diff(&a, &b) < 1e-12, "rebuild differs from a fresh build");
+        assert!(diff(&c, &b) > 1e-6, "the geometry change did not reach P");
+        fills.push(p.ordering());
+    }
+    assert_eq!(fills, [Ordering::Amd, Ordering::AxialBand]);
 }

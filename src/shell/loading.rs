@@ -547,7 +547,7 @@ pub fn compress(
             // A preconditioner that let a step take many iterations no longer matches the
             // geometry (buckling, large rotations): build a fresh one for the next step.
             if report.iterations > options.refresh_preconditioner_after {
-                state.preconditioner = None;
+                state.invalidate_preconditioner();
             }
             strain = next;
         }

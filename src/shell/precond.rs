@@ -21,8 +21,12 @@
 //! left out of the system; a small multiple of the mean diagonal is added so that rigid-body
 //! modes (free relaxation) keep P positive definite.
 
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
-use faer::Side;
+use faer::{Par, Side};
 
 use super::tube::Tube;
 use super::vdw_local::{surface_point, SheetPotential};
@@ -48,7 +52,27 @@ pub enum PreconditionerError {
 pub struct ShellPreconditioner {
     /// The global index of each free DOF.
     free: Vec<usize>,
-    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+    symbolic: std::sync::Arc<SymbolicCholesky<usize>>,
+    /// A hash of the free DOFs and the pattern of the assembled matrix, which the symbolic
+    /// factorisation belongs to.
+    pattern: u64,
+    ordering: Ordering,
+    values: Vec<f64>,
+    /// With no DOF held: an orthonormal basis of the rigid-body motions at the build point
+    /// (three translations, three infinitesimal rotations, the period rotating with the
+    /// nodes), projected out of P^-1 g. P is only regularised along them, so its inverse
+    /// amplifies there the round-off of the solve (by the inverse of the regularisation);
+    /// the energy does not change along them, so the projection loses nothing.
+    rigid: Vec<Vec<f64>>,
+}
+
+/// The fill-reducing ordering the factorisation uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ordering {
+    /// Approximate minimum degree (faer's).
+    Amd,
+    /// Free DOFs sorted along the axis (a band).
+    AxialBand,
 }
 
 impl std::fmt::Debug for ShellPreconditioner {
@@ -114,6 +138,32 @@ impl ShellPreconditioner {
         tube: &Tube,
         x: &[f64],
         fixed: Option<&[bool]>,
+    ) -> Result<Self, PreconditionerError> {
+        Self::build(tube, x, fixed, None)
+    }
+
+    /// P assembled and factored again at `x`, for the same tube and fixed DOFs, reusing
+    /// this one's symbolic factorisation (ordering and pattern; the pattern depends on the
+    /// tube and the fixed DOFs only, not on the geometry).
+    pub fn rebuild(
+        &self,
+        tube: &Tube,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+    ) -> Result<Self, PreconditionerError> {
+        Self::build(
+            tube,
+            x,
+            fixed,
+            Some((self.pattern, self.symbolic.clone(), self.ordering)),
+        )
+    }
+
+    fn build(
+        tube: &Tube,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+        reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
     ) -> Result<Self, PreconditionerError> {
         let t0 = std::time::Instant::now();
         let n = tube.dof_count();
@@ -197,6 +247,16 @@ impl ShellPreconditioner {
             }
         }
         let mut blocks = NodeBlocks::new(adjacency);
+        // Fractional axial position of every node, for the fill-reducing ordering.
+        let mut axial = vec![0.0; nodes];
+        for (w, wall) in walls.iter().enumerate() {
+            let (cols, rows) = (wall.mesh().columns, wall.rows());
+            for j in 0..rows {
+                for i in 0..cols {
+                    axial[node_of(w, wall.control_index(i, j))] = (j as f64 + 0.5) / rows as f64;
+                }
+            }
+        }
         let t1 = t0.elapsed().as_secs_f64();
         // Shell stiffness.
         let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
@@ -280,7 +340,12 @@ impl ShellPreconditioner {
             }
         }
         let t2 = t0.elapsed().as_secs_f64();
-        let r = Self::factor(&blocks, n, nodes, fixed);
+        let r = Self::factor(&blocks, n, nodes, fixed, &axial, reuse).map(|mut p| {
+            if !fixed.is_some_and(|f| f.iter().any(|&h| h)) {
+                p.rigid = rigid_modes(x, nodes);
+            }
+            p
+        });
         if std::env::var_os("CNTQC_PROFILE").is_some() {
             eprintln!(
                 "preconditioner: pattern {t1:.3} s, assembly {:.3} s, factor {:.3} s, {} node blocks",
@@ -297,6 +362,8 @@ impl ShellPreconditioner {
         n: usize,
         nodes: usize,
         fixed: Option<&[bool]>,
+        axial: &[f64],
+        reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
     ) -> Result<Self, PreconditionerError> {
         let is_fixed = |i: usize| fixed.is_some_and(|f| f[i]);
         let mut free_index = vec![usize::MAX; n];
@@ -355,13 +422,107 @@ impl ShellPreconditioner {
             col_ptr.push(row_idx.len());
         }
         let m = free.len();
+        let pattern = {
+            use std::hash::{Hash, Hasher};
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            (&free, &col_ptr, &row_idx).hash(&mut h);
+            h.finish()
+        };
         let symbolic = SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx);
         let mat = SparseColMat::new(symbolic, values);
-        let llt = mat
-            .as_ref()
-            .sp_cholesky(Side::Lower)
-            .map_err(|e| PreconditionerError::Factorisation(format!("{e:?}")))?;
-        Ok(Self { free, llt })
+        let tf = std::time::Instant::now();
+        let (symbolic, ordering) = match reuse {
+            Some((p, sym, ordering)) if p == pattern => (sym, ordering),
+            _ => {
+                let (sym, ordering) = Self::order(&mat, &free, axial)?;
+                (std::sync::Arc::new(sym), ordering)
+            }
+        };
+        let sym = symbolic.as_ref();
+        let ts = tf.elapsed().as_secs_f64();
+        let mut lvals = vec![0.0; sym.len_val()];
+        let par = faer::get_global_parallelism();
+        let mut mem =
+            MemBuffer::try_new(sym.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
+                .map_err(|e| PreconditionerError::Factorisation(format!("{e:?}")))?;
+        sym.factorize_numeric_llt(
+            &mut lvals,
+            mat.as_ref(),
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .map_err(|e| PreconditionerError::Factorisation(format!("{e:?}")))?;
+        if std::env::var_os("CNTQC_PROFILE").is_some() {
+            eprintln!(
+                "factor: symbolic {ts:.3} s, numeric {:.3} s, L nnz {}, A nnz {}",
+                tf.elapsed().as_secs_f64() - ts,
+                sym.len_val(),
+                mat.compute_nnz()
+            );
+        }
+        Ok(Self {
+            free,
+            symbolic,
+            pattern,
+            ordering,
+            values: lvals,
+            rigid: Vec::new(),
+        })
+    }
+
+    /// The symbolic factorisation under the better of two fill-reducing orderings, AMD and
+    /// the axial band (fewer nonzeros in the factor; each costs a symbolic analysis only).
+    fn order(
+        mat: &SparseColMat<usize, f64>,
+        free: &[usize],
+        axial: &[f64],
+    ) -> Result<(SymbolicCholesky<usize>, Ordering), PreconditionerError> {
+        let err = |e: faer::sparse::FaerError| PreconditionerError::Factorisation(format!("{e:?}"));
+        let amd = factorize_symbolic_cholesky(
+            mat.symbolic(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(err)?;
+        let (fwd, inv) = axial_order(free, axial);
+        let band = factorize_symbolic_cholesky(
+            mat.symbolic(),
+            Side::Lower,
+            SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&fwd, &inv, free.len())),
+            Default::default(),
+        )
+        .map_err(err)?;
+        if std::env::var_os("CNTQC_PROFILE").is_some() {
+            eprintln!(
+                "ordering: AMD {} nonzeros in L, axial band {}",
+                amd.len_val(),
+                band.len_val()
+            );
+        }
+        Ok(if band.len_val() < amd.len_val() {
+            (band, Ordering::AxialBand)
+        } else {
+            (amd, Ordering::Amd)
+        })
+    }
+
+    /// The fill-reducing ordering chosen for this tube and mask.
+    pub fn ordering(&self) -> Ordering {
+        self.ordering
+    }
+
+    /// Nonzeros of the Cholesky factor L.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Whether `other` shares this one's symbolic factorisation (a [`Self::rebuild`]).
+    pub fn shares_symbolic(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.symbolic, &other.symbolic)
     }
 
     /// Free DOFs of the system.
@@ -369,16 +530,105 @@ impl ShellPreconditioner {
         self.free.len()
     }
 
-    /// P^-1 g on the free DOFs (fixed DOFs of the result are zero).
+    /// P^-1 g on the free DOFs (fixed DOFs of the result are zero; with none held, the
+    /// rigid-body motions projected out on both sides).
     pub fn apply(&self, g: &[f64]) -> Vec<f64> {
-        use faer::linalg::solvers::SolveCore;
+        let project = |v: &mut [f64]| {
+            for q in &self.rigid {
+                let c: f64 = q.iter().zip(v.iter()).map(|(a, b)| a * b).sum();
+                for (o, qi) in v.iter_mut().zip(q) {
+                    *o -= c * qi;
+                }
+            }
+        };
+        let mut g = g.to_vec();
+        project(&mut g);
         let mut rhs = faer::Mat::<f64>::from_fn(self.free.len(), 1, |i, _| g[self.free[i]]);
-        self.llt
-            .solve_in_place_with_conj(faer::Conj::No, rhs.as_mut());
+        let par = Par::Seq;
+        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, par));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            faer::Conj::No,
+            rhs.as_mut(),
+            par,
+            MemStack::new(&mut mem),
+        );
         let mut out = vec![0.0; g.len()];
         for (i, &k) in self.free.iter().enumerate() {
             out[k] = rhs[(i, 0)];
         }
+        // Q P^-1 Q: symmetric, as the two-loop recursion needs.
+        project(&mut out);
         out
     }
+}
+
+/// Orthonormal rigid-body motions of the DOFs `x` (`nodes` control points, then possibly
+/// a period vector): translations along x, y, z (the period unchanged) and rotations about
+/// the three axes through the centroid (the period rotating too), by modified Gram-Schmidt.
+fn rigid_modes(x: &[f64], nodes: usize) -> Vec<Vec<f64>> {
+    let n = x.len();
+    let mut centroid = [0.0; 3];
+    for node in 0..nodes {
+        for d in 0..3 {
+            centroid[d] += x[3 * node + d] / nodes as f64;
+        }
+    }
+    let mut modes: Vec<Vec<f64>> = Vec::with_capacity(6);
+    for d in 0..3 {
+        let mut t = vec![0.0; n];
+        for node in 0..nodes {
+            t[3 * node + d] = 1.0;
+        }
+        modes.push(t);
+    }
+    for axis in 0..3 {
+        let (i, j) = ((axis + 1) % 3, (axis + 2) % 3);
+        let mut r = vec![0.0; n];
+        // e_axis x p: component i gets -p_j, component j gets p_i.
+        for node in 0..nodes {
+            let p = |d: usize| x[3 * node + d] - centroid[d];
+            r[3 * node + i] = -p(j);
+            r[3 * node + j] = p(i);
+        }
+        if n > 3 * nodes {
+            let t = |d: usize| x[3 * nodes + d];
+            r[3 * nodes + i] = -t(j);
+            r[3 * nodes + j] = t(i);
+        }
+        modes.push(r);
+    }
+    let mut basis: Vec<Vec<f64>> = Vec::with_capacity(6);
+    for mut v in modes {
+        for q in &basis {
+            let c: f64 = q.iter().zip(&v).map(|(a, b)| a * b).sum();
+            for (vi, qi) in v.iter_mut().zip(q) {
+                *vi -= c * qi;
+            }
+        }
+        let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if norm > 1e-9 * (n as f64).sqrt() {
+            v.iter_mut().for_each(|a| *a /= norm);
+            basis.push(v);
+        }
+    }
+    basis
+}
+
+/// The band ordering of the free DOFs: sorted by their node's axial position (ties by
+/// index: wall, then column). A tube is long and thin and its couplings reach three rows
+/// along the axis, so this gives a band about three rows of every wall wide, whose fill
+/// grows linearly with the length; AMD does better on short tubes (the cross-section is
+/// then the long direction). Returns (forward, inverse): forward[new] = old.
+fn axial_order(free: &[usize], axial: &[f64]) -> (Vec<usize>, Vec<usize>) {
+    let mut fwd: Vec<usize> = (0..free.len()).collect();
+    fwd.sort_by(|&a, &b| {
+        axial[free[a] / 3]
+            .total_cmp(&axial[free[b] / 3])
+            .then(free[a].cmp(&free[b]))
+    });
+    let mut inv = vec![0usize; fwd.len()];
+    for (new, &old) in fwd.iter().enumerate() {
+        inv[old] = new;
+    }
+    (fwd, inv)
 }

@@ -688,7 +688,17 @@ pub struct TubeState {
     /// The factored preconditioner and the fixed-DOF mask it was built for: reused by later
     /// minimisations with the same mask until the load stepping drops it (it stops helping
     /// once the geometry has moved far from where it was built). Shared, never copied.
-    pub preconditioner: Option<(std::sync::Arc<ShellPreconditioner>, Vec<bool>)>,
+    pub preconditioner: Option<PreconditionerCache>,
+}
+
+/// The last factored preconditioner, the fixed-DOF mask it was built for, and whether it
+/// still stands for the current geometry. A stale one is factored again at the new geometry
+/// from its symbolic factorisation (ordering and pattern are those of the tube and the mask).
+#[derive(Debug, Clone)]
+pub struct PreconditionerCache {
+    pub factor: std::sync::Arc<ShellPreconditioner>,
+    pub mask: Vec<bool>,
+    pub current: bool,
 }
 
 impl TubeState {
@@ -712,6 +722,13 @@ impl TubeState {
     /// Pairs in the current lists.
     pub fn list_pairs(&self) -> usize {
         self.vdw_terms().map(VdwTerm::pairs).sum()
+    }
+    /// Mark the preconditioner as no longer matching the geometry: the next minimisation
+    /// factors it again (from the same symbolic factorisation when the mask is the same).
+    pub fn invalidate_preconditioner(&mut self) {
+        if let Some(c) = &mut self.preconditioner {
+            c.current = false;
+        }
     }
     /// Bridges still holding, summed over the bridged pairs (0 without bridges).
     pub fn bridges_alive(&self) -> f64 {
@@ -750,7 +767,7 @@ impl super::relax::Objective for TubeObjective<'_> {
         Ok(self.last.total())
     }
     fn drop_preconditioner(&mut self) {
-        self.state.preconditioner = None;
+        self.state.invalidate_preconditioner();
     }
     fn preconditioner(
         &mut self,
@@ -758,16 +775,26 @@ impl super::relax::Objective for TubeObjective<'_> {
         fixed: Option<&[bool]>,
     ) -> Option<Result<std::sync::Arc<dyn super::plbfgs::Precondition>, String>> {
         let mask = fixed.map_or_else(|| vec![false; x.len()], <[bool]>::to_vec);
-        if let Some((p, m)) = &self.state.preconditioner {
-            if *m == mask {
-                return Some(Ok(p.clone()));
+        let stale = match &self.state.preconditioner {
+            Some(c) if c.mask == mask && c.current => {
+                return Some(Ok(c.factor.clone()));
             }
-        }
+            Some(c) if c.mask == mask => Some(c.factor.clone()),
+            _ => None,
+        };
+        let built = match stale {
+            Some(old) => old.rebuild(self.tube, x, fixed),
+            None => ShellPreconditioner::new(self.tube, x, fixed),
+        };
         Some(
-            ShellPreconditioner::new(self.tube, x, fixed)
+            built
                 .map(|p| {
                     let p = std::sync::Arc::new(p);
-                    self.state.preconditioner = Some((p.clone(), mask));
+                    self.state.preconditioner = Some(PreconditionerCache {
+                        factor: p.clone(),
+                        mask,
+                        current: true,
+                    });
                     p as std::sync::Arc<dyn super::plbfgs::Precondition>
                 })
                 .map_err(|e| e.to_string()),
