@@ -288,14 +288,11 @@ fn bridges_beyond_r_cut_break_between_solves_irreversibly() {
     assert_eq!(energy(&t, &p, &p.di, &far), 0.0);
 }
 
-#[test]
-fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
-    let p = pair([10, 16], [5, 5], AxialEnds::Open, 20.0);
-    let walls = vec![p.inner.clone(), p.outer.clone()];
-    let plain = Tube::new(walls.clone(), None).unwrap();
-    let settings = |kind, density| BridgeSettings {
+/// Bridges of `law` at `density` between walls 0 and 1 of a two-wall tube, 2 x 2 points.
+fn tube_bridges(kind: BridgeType, law: BridgeLaw, density: f64) -> BridgeSettings {
+    BridgeSettings {
         kind,
-        law: LAW,
+        law,
         density,
         pairs: vec![(0, 1)],
         quadrature: [2, 2],
@@ -303,7 +300,15 @@ fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
         params: "test".into(),
         params_file: None,
         params_sha256: None,
-    };
+    }
+}
+
+#[test]
+fn tube_splits_the_bridge_energy_and_weakens_sp2_walls() {
+    let p = pair([10, 16], [5, 5], AxialEnds::Open, 20.0);
+    let walls = vec![p.inner.clone(), p.outer.clone()];
+    let plain = Tube::new(walls.clone(), None).unwrap();
+    let settings = |kind, density| tube_bridges(kind, LAW, density);
     let sp3 = Tube::new(walls.clone(), None)
         .unwrap()
         .with_bridges(settings(BridgeType::Sp3, 0.01))
@@ -408,17 +413,7 @@ fn a_relaxation_is_re_solved_when_bridges_break() {
     };
     let bridged = Tube::new(walls.clone(), None)
         .unwrap()
-        .with_bridges(BridgeSettings {
-            kind: BridgeType::Sp3,
-            law: short,
-            density: 0.05,
-            pairs: vec![(0, 1)],
-            quadrature: [2, 2],
-            sites: None,
-            params: "test".into(),
-            params_file: None,
-            params_sha256: None,
-        })
+        .with_bridges(tube_bridges(BridgeType::Sp3, short, 0.05))
         .unwrap();
     let plain = Tube::new(walls, None).unwrap();
     let options = RelaxOptions {

@@ -35,13 +35,8 @@ fn scene(model: VdwModel, pc: PreconditionerKind) -> Scene {
 
 #[test]
 fn inverse_is_symmetric_positive_definite_and_respects_held_dofs() {
-    let (rebo, a0) = common::mtb_g2_material();
-    let path = Path::new("test");
     let s = scene(VdwModel::Local, PreconditionerKind::Shell);
-    let tube = s.build(rebo, *a0, path).unwrap();
-    let (_, refs) = cntqc::scene::run::wall_references(rebo, *a0, &s.walls).unwrap();
-    let radii: Vec<f64> = refs.iter().map(|w| w.radius_a).collect();
-    let mut x = tube.cylinders(&radii, refs[0].axial_stretch);
+    let (tube, mut x) = common::scene_tube(&s);
     let mut state = tube.state().unwrap();
     relax_free(&tube, &mut state, &mut x, &s.relax_options()).unwrap();
     let n = x.len();
@@ -129,8 +124,6 @@ fn preconditioned_path_matches_plain_lbfgs_with_fewer_evaluations() {
 #[test]
 fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() {
     use cntqc::shell::precond::Ordering;
-    let (rebo, a0) = common::mtb_g2_material();
-    let path = Path::new("test");
     let mut fills = Vec::new();
     // A (30,30)/(35,35) ring 9 A long (girth 130-150 A), and the DWCNT 60 A long.
     for (walls, length_a) in [
@@ -140,10 +133,7 @@ fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() 
         let mut s = scene(VdwModel::Local, PreconditionerKind::Shell);
         s.walls = walls;
         s.length_a = length_a;
-        let tube = s.build(rebo, *a0, path).unwrap();
-        let (_, refs) = cntqc::scene::run::wall_references(rebo, *a0, &s.walls).unwrap();
-        let radii: Vec<f64> = refs.iter().map(|w| w.radius_a).collect();
-        let x = tube.cylinders(&radii, refs[0].axial_stretch);
+        let (tube, x) = common::scene_tube(&s);
         let n = x.len();
         let fixed: Vec<bool> = (0..n).map(|i| i < 3 * 40).collect();
         let p = ShellPreconditioner::new(&tube, &x, Some(&fixed)).unwrap();

@@ -12,7 +12,6 @@ use std::path::Path;
 
 /// Energy split and gradient of the perturbed Fig. 4 DWCNT (30 A, 3 A spans) on `threads`.
 fn evaluate(model: Option<VdwModel>, threads: usize) -> (f64, f64, Vec<f64>) {
-    let (rebo, a0) = common::mtb_g2_material();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dwcnt_compression.json");
     let mut s = Scene::load(&path).unwrap();
     s.length_a = 30.0;
@@ -21,10 +20,7 @@ fn evaluate(model: Option<VdwModel>, threads: usize) -> (f64, f64, Vec<f64>) {
         Some(m) => s.vdw.as_mut().unwrap().model = m,
         None => s.vdw = None,
     }
-    let tube = s.build(rebo, *a0, Path::new("test")).unwrap();
-    let (_, refs) = cntqc::scene::run::wall_references(rebo, *a0, &s.walls).unwrap();
-    let radii: Vec<f64> = refs.iter().map(|w| w.radius_a).collect();
-    let mut x = tube.cylinders(&radii, refs[0].axial_stretch);
+    let (tube, mut x) = common::scene_tube(&s);
     let mut rng = Rng::new(11);
     x.iter_mut().for_each(|v| *v += 0.02 * rng.sym());
     let pool = rayon::ThreadPoolBuilder::new()

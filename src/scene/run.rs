@@ -193,6 +193,16 @@ pub fn initial_stiffness(
     }
 }
 
+/// The walls of `tube` as coaxial cylinders at their exact-tube radii, with one common axial
+/// stretch (the mean of the walls'): with each wall at its own relaxed length the ends start
+/// misaligned and the free relaxation spends hundreds of iterations on the soft relative
+/// sliding of the walls (DWCNT: 133 instead of 52 iterations; 10 walls: minutes).
+pub fn reference_cylinders(tube: &Tube, walls: &[WallReference]) -> Vec<f64> {
+    let radii: Vec<f64> = walls.iter().map(|w| w.radius_a).collect();
+    let stretch = walls.iter().map(|w| w.axial_stretch).sum::<f64>() / walls.len() as f64;
+    tube.cylinders(&radii, stretch)
+}
+
 /// Strain of the last state before the reaction first drops by more than 5 % (converged
 /// states only).
 pub fn buckling_strain(records: &[StepRecord]) -> Option<f64> {
@@ -217,13 +227,7 @@ pub fn run_scene(
     let tube = scene.build(rebo, a0, path)?;
     observe(Progress::Built { tube: &tube });
     let (yt, walls) = wall_references(rebo, a0, &scene.walls)?;
-    let radii: Vec<f64> = walls.iter().map(|w| w.radius_a).collect();
-    // One common axial stretch (the mean of the walls'): with each wall at its own relaxed
-    // length the ends start misaligned and the free relaxation spends hundreds of
-    // iterations on the soft relative sliding of the walls (DWCNT: 133 instead of 52
-    // iterations; 10 walls: minutes).
-    let stretch = walls.iter().map(|w| w.axial_stretch).sum::<f64>() / walls.len() as f64;
-    let mut dofs = tube.cylinders(&radii, stretch);
+    let mut dofs = reference_cylinders(&tube, &walls);
     let mut state = tube.state().map_err(|e| RunError::Relax(e.into()))?;
     let t0 = Instant::now();
     let relax = relax_free(&tube, &mut state, &mut dofs, &scene.relax_options())

@@ -352,6 +352,16 @@ pub fn mtb_g2_material() -> &'static (Rebo, f64) {
     })
 }
 
+/// The tube of scene `s` (MTB-G2) and its walls as coaxial exact-tube cylinders, the state
+/// a run starts its free relaxation from.
+pub fn scene_tube(s: &cntqc::scene::Scene) -> (cntqc::shell::Tube, Vec<f64>) {
+    let (rebo, a0) = mtb_g2_material();
+    let tube = s.build(rebo, *a0, Path::new("test")).unwrap();
+    let (_, refs) = cntqc::scene::run::wall_references(rebo, *a0, &s.walls).unwrap();
+    let x = cntqc::scene::run::reference_cylinders(&tube, &refs);
+    (tube, x)
+}
+
 /// An armchair (n,n) wall of the MTB-G2 relaxed-sheet lattice with 2 x 2 Gauss points.
 pub fn armchair_wall(
     n: u32,
