@@ -27,7 +27,7 @@ export PYTHONPATH := $(CURDIR)/calibration
 SCENE ?= scenes/dwcnt_compression.json
 
 .PHONY: setup venv build calibrate fit table run test test-rust test-physics test-python \
-        fixtures bench bench-rust validate fmt lint clean
+        fixtures bench bench-rust validate stress fmt lint clean
 
 setup: venv build
 
@@ -93,6 +93,13 @@ bench: setup bench-rust
 # VALIDATE_ARGS="--seeds 1": one seed.
 validate: setup
 	$(PY) validation/run_validate.py $(VALIDATE_ARGS)
+
+# The stress suite: 1,250 seeded cases (1,000 solves) (perturbed starts, extreme compression, twist and
+# tension, bridges breaking, near-degenerate meshes, malformed scenes), each ending converged
+# or with a typed reason: stress/summary.md (the README's table), summary.json, cases.csv.
+# STRESS_ARGS="--only 17": replay one case; a CI-sized subset runs in `make test`.
+stress: build
+	$(CNTQC) stress --out stress $(STRESS_ARGS)
 
 # The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner).
 bench-rust: venv

@@ -18,4 +18,5 @@ pub mod output;
 pub mod potential;
 pub mod scene;
 pub mod shell;
+pub mod stress;
 pub mod units;

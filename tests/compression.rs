@@ -74,7 +74,7 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
             "strain {:.4}: top {:.4} eV/A, bottom {:.4} eV/A, imbalance {imbalance:.1e}",
             rec.load, rec.reaction_ev_per_a, rec.reaction_bottom_ev_per_a
         );
-        assert!(rec.converged && imbalance < 1e-8, "{imbalance}");
+        assert!(rec.converged && imbalance < 5e-10, "{imbalance}");
     }
     // The middle half is the tube itself: the exact tubes to discretisation error.
     assert!((km / exact - 1.0).abs() < 0.01, "{km} vs {exact}");

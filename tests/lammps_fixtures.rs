@@ -27,14 +27,16 @@ fn relaxed_flat_sheet_matches_lammps() {
         let f = fixture("sheet_relaxed", cutoff);
         let sheet = Sheet::new(rebo(cutoff)).unwrap();
         let e = sheet.state([0.0; 3], true).unwrap().energy_per_atom_ev;
-        assert!(
-            (sheet.a0() - num(&f, "bond_length_a")).abs() < 1e-9,
-            "{cutoff:?} a0"
+        let da = sheet.a0() - num(&f, "bond_length_a");
+        let de = e - num(&f, "energy_per_atom_ev");
+        eprintln!(
+            "{cutoff:?} sheet: |d a0| = {:.1e} A, |dE| = {:.1e} eV/atom",
+            da.abs(),
+            de.abs()
         );
-        assert!(
-            (e - num(&f, "energy_per_atom_ev")).abs() < 1e-7,
-            "{cutoff:?}: {e}"
-        );
+        // README: "identical to 1e-14".
+        assert!(da.abs() < 1e-14, "{cutoff:?} a0: {da:e} A");
+        assert!(de.abs() < 1e-14, "{cutoff:?}: dE = {de:e} eV/atom");
     }
 }
 
@@ -55,14 +57,16 @@ fn finite_strains_match_lammps_with_relaxed_and_frozen_shift() {
             ] {
                 let st = sheet.state(strain, relax).unwrap();
                 let de = st.energy_per_atom_ev - num(s, key);
+                // README: "energy within 4e-14 eV/atom" (measured 3.3e-14).
                 assert!(
-                    de.abs() < 1e-7,
+                    de.abs() < 5e-14,
                     "{cutoff:?} {label} relax={relax}: dE = {de:e} eV/atom"
                 );
                 max_de = max_de.max(de.abs());
                 let sref = &s[skey];
                 for (i, c) in ["xx", "yy", "xy"].iter().enumerate() {
                     let d = st.stress_n_per_m[i] - num(sref, c);
+                    // README: "stress within 1e-5 N/m" (measured 5e-6).
                     assert!(
                         d.abs() < 1e-5,
                         "{cutoff:?} {label} relax={relax} sigma_{c}: {d:e} N/m"
@@ -98,8 +102,10 @@ fn small_strain_moduli_match_lammps() {
                     "{cutoff:?} {key} {name}: {mine:.6} vs LAMMPS {:.6} ({rel:.1e})",
                     num(r, name)
                 );
+                // README: "within 1e-7" (measured up to 9.7e-8: LAMMPS's older eV-to-bar
+                // constant).
                 assert!(
-                    rel.abs() < 3e-3,
+                    rel.abs() < 1.2e-7,
                     "{cutoff:?} {key} {name}: {mine} vs {} ({rel:e})",
                     num(r, name)
                 );
@@ -116,24 +122,30 @@ fn relaxed_tubes_match_lammps() {
         let sheet = Sheet::new(r.clone()).unwrap();
         let tubes = f["tubes"].as_array().expect("tubes");
         assert!(tubes.len() >= 6);
-        let (mut max_de, mut max_dr) = (0.0f64, 0.0f64);
+        let (mut max_de, mut max_dr, mut max_dl) = (0.0f64, 0.0f64, 0.0f64);
         for t in tubes {
             let (n, m) = (num(t, "n") as u32, num(t, "m") as u32);
             let mine = relax_tube(&r, sheet.a0(), Chirality::new(n, m)).unwrap();
             let de = mine.energy_per_atom_ev - num(t, "energy_per_atom_ev");
             let dr = mine.radius_a - num(t, "radius_a");
             let dl = mine.axial_stretch - num(t, "axial_stretch");
-            assert!(de.abs() < 1e-6, "{cutoff:?} ({n},{m}): dE = {de:e} eV/atom");
-            assert!(dr.abs() < 1e-4, "{cutoff:?} ({n},{m}): dR = {dr:e} A");
+            // README: "energy within 2e-14 eV/atom, radius within 1e-10 A, axial stretch
+            // within 1e-12" (measured 1.1e-14, 5.1e-11 A, 8.5e-13).
             assert!(
-                dl.abs() < 1e-6,
+                de.abs() < 2.5e-14,
+                "{cutoff:?} ({n},{m}): dE = {de:e} eV/atom"
+            );
+            assert!(dr.abs() < 1.2e-10, "{cutoff:?} ({n},{m}): dR = {dr:e} A");
+            assert!(
+                dl.abs() < 1.2e-12,
                 "{cutoff:?} ({n},{m}): d axial stretch = {dl:e}"
             );
             max_de = max_de.max(de.abs());
             max_dr = max_dr.max(dr.abs());
+            max_dl = max_dl.max(dl.abs());
         }
         eprintln!(
-            "{cutoff:?}: {} tubes, max |dE| = {max_de:.1e} eV/atom, max |dR| = {max_dr:.1e} A",
+            "{cutoff:?}: {} tubes, max |dE| = {max_de:.1e} eV/atom, max |dR| = {max_dr:.1e} A, max |d stretch| = {max_dl:.1e}",
             tubes.len()
         );
     }
@@ -153,6 +165,7 @@ fn uniaxial_tension_matches_lammps_along_the_path_and_at_the_peak() {
             let mut lateral = 0.0;
             let mut eta = Vec2::zeros();
             let mut compared = 0;
+            let (mut max_ds, mut max_de) = (0.0f64, 0.0f64);
             for s in path["steps"].as_array().expect("steps") {
                 if s["homogeneous"] != Value::Bool(true) {
                     continue;
@@ -161,21 +174,28 @@ fn uniaxial_tension_matches_lammps_along_the_path_and_at_the_peak() {
                     uniaxial(&sheet, dir, num(s, "strain"), &mut lateral, &mut eta).unwrap();
                 let ds = p.stress_n_per_m - num(s, "stress_n_per_m");
                 let de = p.energy_per_atom_ev - num(s, "energy_per_atom_ev");
+                // README: along the path "stress within 1e-5 N/m, energy within 5e-11
+                // eV/atom" (measured 8.3e-6 and 3.6e-11, stock cutoff).
                 assert!(
-                    ds.abs() < 1e-4,
+                    ds.abs() < 1.2e-5,
                     "{cutoff:?} {key} strain {}: d sigma = {ds:e} N/m",
                     p.strain
                 );
                 assert!(
-                    de.abs() < 1e-7,
+                    de.abs() < 6e-11,
                     "{cutoff:?} {key} strain {}: dE = {de:e} eV/atom",
                     p.strain
                 );
+                max_ds = max_ds.max(ds.abs());
+                max_de = max_de.max(de.abs());
                 compared += 1;
             }
             assert!(
                 compared > 20,
                 "{cutoff:?} {key}: only {compared} homogeneous steps"
+            );
+            eprintln!(
+                "{cutoff:?} {key}: {compared} steps, max |d sigma| = {max_ds:.1e} N/m, max |dE| = {max_de:.1e} eV/atom"
             );
             // A smooth peak is the homogeneous instability, which cntqc locates itself. A
             // peak of kind `failure` is where the LAMMPS supercell left the homogeneous path
@@ -185,15 +205,17 @@ fn uniaxial_tension_matches_lammps_along_the_path_and_at_the_peak() {
                 let c = tension_curve(&sheet, dir, 0.005).unwrap();
                 let rs = c.peak_stress_n_per_m / num(peak, "stress_n_per_m") - 1.0;
                 let re = c.peak_strain / num(peak, "stress_strain") - 1.0;
-                assert!(rs.abs() < 1e-3, "{cutoff:?} {key} peak stress: {rs:e}");
+                // README: peak stress "within 1e-7" (measured up to 8.3e-8).
+                assert!(rs.abs() < 1.2e-7, "{cutoff:?} {key} peak stress: {rs:e}");
                 eprintln!(
-                    "{cutoff:?} {key}: peak {:.6} N/m at {:.6} (LAMMPS {:.6} at {:.6}), rel {rs:.1e}",
+                    "{cutoff:?} {key}: peak {:.6} N/m at {:.6} (LAMMPS {:.6} at {:.6}), rel {rs:.1e}, strain rel {re:.1e}",
                     c.peak_stress_n_per_m,
                     c.peak_strain,
                     num(peak, "stress_n_per_m"),
                     num(peak, "stress_strain")
                 );
-                assert!(re.abs() < 1e-3, "{cutoff:?} {key} peak strain: {re:e}");
+                // README: peak strain "within 1e-5" (measured up to 7.6e-6).
+                assert!(re.abs() < 1.2e-5, "{cutoff:?} {key} peak strain: {re:e}");
             }
         }
     }
@@ -226,8 +248,9 @@ fn axially_strained_tubes_match_lammps() {
             let de_lmp = num(s, "energy_per_atom_ev") - e0;
             let rel = (de_mine / de_lmp - 1.0).abs();
             // Energy differences down to 1e-7 eV/atom; both sides are good to ~1e-13.
+            // README: "1.8e-8 in strain energy".
             assert!(
-                rel < 1e-5,
+                rel < 3e-8,
                 "({n},{m}) strain {eps}: {de_mine:e} vs {de_lmp:e} eV/atom"
             );
             assert!(

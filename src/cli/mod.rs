@@ -6,6 +6,7 @@ use std::process::ExitCode;
 mod fit;
 mod material;
 mod run;
+mod stress;
 mod table;
 
 #[derive(Parser)]
@@ -29,6 +30,8 @@ enum Command {
     Table(table::Args),
     /// Run a scene (shell solver): steps.csv/.parquet/.png, provenance, VTU morphologies.
     Run(run::Args),
+    /// The seeded, randomised stress suite: every solve must end converged or with a typed reason.
+    Stress(stress::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -44,6 +47,7 @@ pub fn main() -> ExitCode {
         Command::Fit(a) => fit::run(a),
         Command::Table(a) => table::run(a),
         Command::Run(a) => run::run(a),
+        Command::Stress(a) => stress::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -27,7 +27,7 @@ use super::splines::{quintic, switch, TricubicKnots};
 use crate::math::GVec3;
 
 /// C-C cutoff treatment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Cutoff {
     /// MTB-G2: switching function removed, rcmin_CC raised to rcmax_CC = 2.0 A (a step).

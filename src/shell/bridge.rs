@@ -347,6 +347,11 @@ impl BridgeTerm {
     pub fn alive(&self) -> &[bool] {
         &self.alive
     }
+    /// Put back the flags of an earlier [`Self::alive`] (a failed load-step attempt is
+    /// undone; breaking is irreversible only along accepted states).
+    pub(crate) fn restore_alive(&mut self, alive: &[bool]) {
+        self.alive.copy_from_slice(alive);
+    }
     /// Bridges still holding (rho times the master area of the unbroken points).
     pub fn bridges_alive(&self) -> f64 {
         self.geometry

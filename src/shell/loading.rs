@@ -490,14 +490,18 @@ pub fn compress(
                     (records.len() * 64 + halvings) as u64,
                 );
             }
-            let mut obj = TubeObjective::new(tube, state.clone());
+            // The attempt works on the state itself; a failed one is undone from a snapshot
+            // of the shifts and bridges (the pair lists are caches and are not copied).
+            let snapshot = state.snapshot();
+            let mut obj = TubeObjective::new(tube, std::mem::take(&mut state));
             let outcome =
                 solve_with_updates(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
-            let mut trial_state = obj.state;
+            state = obj.state;
             let evaluations = obj.evaluations;
             let converged =
                 matches!(&outcome, Ok((r, _)) if r.termination == Termination::Converged);
             if !converged && halvings < options.max_halvings {
+                state.restore(&snapshot);
                 halvings += 1;
                 continue;
             }
@@ -511,7 +515,7 @@ pub fn compress(
                     break 'targets;
                 }
             };
-            let (parts, [reaction, bottom]) = measure(tube, &mut trial_state, &trial, &clamp)?;
+            let (parts, [reaction, bottom]) = measure(tube, &mut state, &trial, &clamp)?;
             let record = StepRecord {
                 step: records.len(),
                 target_step: t + 1,
@@ -529,7 +533,7 @@ pub fn compress(
                 halvings,
                 wall_time_s: start.elapsed().as_secs_f64(),
                 preconditioner_s: report.preconditioner_seconds,
-                bridges_alive: trial_state.bridges_alive(),
+                bridges_alive: state.bridges_alive(),
                 resolves,
             };
             observe(&record, &trial);
@@ -543,7 +547,6 @@ pub fn compress(
                 break 'targets;
             }
             dofs = trial;
-            state = trial_state;
             // A preconditioner that let a step take many iterations no longer matches the
             // geometry (buckling, large rotations): build a fresh one for the next step.
             if report.iterations > options.refresh_preconditioner_after {

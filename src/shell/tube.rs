@@ -734,6 +734,40 @@ impl TubeState {
     pub fn bridges_alive(&self) -> f64 {
         self.bridge_terms().map(|(_, b)| b.bridges_alive()).sum()
     }
+    /// What a failed minimisation must not leave behind: the shift warm starts, which
+    /// bridges hold, and the preconditioner (a handle; one rebuilt at a failed attempt's
+    /// geometry is dropped). The vdW pair lists and projections are caches, checked against
+    /// the geometry at every evaluation, and are not copied.
+    pub fn snapshot(&self) -> StateSnapshot {
+        StateSnapshot {
+            preconditioner: self.preconditioner.clone(),
+            eta: self.eta.clone(),
+            alive: self
+                .bridge_terms()
+                .map(|(_, b)| b.alive().to_vec())
+                .collect(),
+        }
+    }
+    /// Return to `snapshot` (taken from this state).
+    pub fn restore(&mut self, snapshot: &StateSnapshot) {
+        self.preconditioner.clone_from(&snapshot.preconditioner);
+        self.eta.clone_from(&snapshot.eta);
+        let bridges = self.terms.iter_mut().filter_map(|(_, t)| match t {
+            PairTerm::Bridge(b) => Some(b),
+            PairTerm::Vdw(_) => None,
+        });
+        for (b, alive) in bridges.zip(&snapshot.alive) {
+            b.restore_alive(alive);
+        }
+    }
+}
+
+/// See [`TubeState::snapshot`].
+#[derive(Debug, Clone)]
+pub struct StateSnapshot {
+    preconditioner: Option<PreconditionerCache>,
+    eta: Vec<Vec<ShiftGuess>>,
+    alive: Vec<Vec<bool>>,
 }
 
 /// A tube with its state as a minimiser [`super::relax::Objective`]; the split of the last
