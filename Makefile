@@ -101,9 +101,11 @@ validate: setup
 stress: build
 	$(CNTQC) stress --out stress $(STRESS_ARGS)
 
-# The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner).
+# The divan micro-benchmarks of the Rust core (evaluation cost, vdW models, preconditioner,
+# what skipping unneeded work saves) and of one VTU output (with the `tables` feature).
 bench-rust: venv
 	cargo bench --locked --no-default-features
+	cargo bench --locked --bench output
 
 fmt:
 	cargo fmt

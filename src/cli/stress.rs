@@ -27,9 +27,10 @@ pub struct Args {
     /// Output directory (replaced).
     #[arg(long, value_name = "DIR", default_value = "stress")]
     out: PathBuf,
-    /// A case slower than this counts as unexplained (s).
-    #[arg(long, default_value_t = 120.0)]
-    time_bound_s: f64,
+    /// A case slower than this per energy-and-gradient evaluation (per 1,000 DOFs beyond the
+    /// first 1,000), after 5 s of set-up, counts as unexplained (s).
+    #[arg(long, default_value_t = 0.25)]
+    seconds_per_evaluation_bound: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -48,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         cases: args.cases,
         only: args.only.clone(),
-        time_bound_s: args.time_bound_s,
+        seconds_per_evaluation_bound: args.seconds_per_evaluation_bound,
         ..SuiteOptions::default()
     };
     let started = Instant::now();

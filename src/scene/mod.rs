@@ -312,6 +312,18 @@ pub struct SolverSpec {
     /// in place during long minimisations).
     #[serde(default)]
     pub preconditioner: PreconditionerKind,
+    /// Start of each load step: `affine` (the last equilibrium mapped to the new strain)
+    /// or `secant` (through the last two equilibria, if its energy is lower).
+    #[serde(default)]
+    pub predictor: crate::shell::loading::Predictor,
+    /// With the shell preconditioner: rebuild it at the current point after this many
+    /// iterations of one minimisation.
+    #[serde(default = "default_refresh_after")]
+    pub refresh_preconditioner_after: u64,
+}
+
+fn default_refresh_after() -> u64 {
+    RelaxOptions::default().refresh_preconditioner_after
 }
 
 impl Default for SolverSpec {
@@ -323,6 +335,8 @@ impl Default for SolverSpec {
             memory: default_memory(),
             max_halvings: default_halvings(),
             preconditioner: PreconditionerKind::None,
+            predictor: crate::shell::loading::Predictor::Affine,
+            refresh_preconditioner_after: default_refresh_after(),
         }
     }
 }
@@ -685,6 +699,13 @@ impl Scene {
                 "L-BFGS needs a history of at least 1",
             );
         }
+        if self.solver.refresh_preconditioner_after == 0 {
+            return bad(
+                "solver.refresh_preconditioner_after",
+                "0".into(),
+                "rebuild the preconditioner after at least 1 iteration (40 is the default)",
+            );
+        }
         if self.solver.max_iterations == 0 {
             return bad(
                 "solver.max_iterations",
@@ -829,6 +850,7 @@ impl Scene {
             gradient_rms_tolerance_ev_per_a: self.solver.relax_tolerance_ev_per_a,
             memory: self.solver.memory,
             preconditioner: self.solver.preconditioner,
+            refresh_preconditioner_after: self.solver.refresh_preconditioner_after,
             ..RelaxOptions::default()
         }
     }
@@ -844,6 +866,7 @@ impl Scene {
                 .imperfection
                 .as_ref()
                 .map(ImperfectionSpec::imperfection),
+            predictor: self.solver.predictor,
             ..crate::shell::loading::StepOptions::default()
         }
     }

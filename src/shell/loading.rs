@@ -58,10 +58,27 @@ pub struct StepOptions {
     /// 5-8 iterations).
     #[serde(default = "default_refresh")]
     pub refresh_preconditioner_after: u64,
+    /// How a step's start is predicted from the accepted states before it.
+    #[serde(default)]
+    pub predictor: Predictor,
 }
 
 fn default_refresh() -> u64 {
     20
+}
+
+/// The start of a load step's minimisation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Predictor {
+    /// The last equilibrium mapped affinely to the new strain ([`Compression::predict`]).
+    #[default]
+    Affine,
+    /// The secant through the last two equilibria, x_n + f (x_n - x_{n-1}) with f the ratio
+    /// of the increments, which carries on the growth of a buckle; kept only if its energy is
+    /// below the affine start's (one more evaluation per step), so that a step after a snap
+    /// to another branch does not extrapolate the jump.
+    Secant,
 }
 
 impl Default for StepOptions {
@@ -71,6 +88,7 @@ impl Default for StepOptions {
             max_halvings: 4,
             imperfection: None,
             refresh_preconditioner_after: default_refresh(),
+            predictor: Predictor::Affine,
         }
     }
 }
@@ -96,6 +114,8 @@ pub struct StepRecord {
     /// that the end zones (clamped rows, boundary layers) do not reach.
     pub mid_strain: f64,
     pub iterations: u64,
+    /// Energy-and-gradient passes spent on this state: its minimisation, the predictor's
+    /// and the measurement's, and those of the failed attempts (halvings) before it.
     pub evaluations: usize,
     pub restarts: usize,
     pub converged: bool,
@@ -237,9 +257,7 @@ impl Compression {
                 *z = self.z_bottom + (*z - self.z_bottom) * f;
             }
         }
-        for (&i, &z) in self.top_z.iter().zip(&self.top_ref) {
-            dofs[i] = z - to * self.length;
-        }
+        self.place_grips(dofs, to);
     }
 
     /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]); NaN when the
@@ -247,6 +265,14 @@ impl Compression {
     pub fn mid_strain(&self, dofs: &[f64]) -> f64 {
         1.0 - (mean_at(&self.quarter_rows[1], dofs) - mean_at(&self.quarter_rows[0], dofs))
             / self.mid_length
+    }
+
+    /// Hold the grips at strain `to`: the top rows at their relaxed positions minus `to` L0
+    /// (the bottom rows are never moved).
+    pub fn place_grips(&self, dofs: &mut [f64], to: f64) {
+        for (&i, &z) in self.top_z.iter().zip(&self.top_ref) {
+            dofs[i] = z - to * self.length;
+        }
     }
 
     /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
@@ -464,6 +490,8 @@ pub fn compress(
     observe(&first, &dofs);
     records.push(first);
     let mut strain = 0.0;
+    // The accepted state before `dofs`, with its strain (for the secant predictor).
+    let mut previous: Option<(f64, Vec<f64>)> = None;
     let mut stopped = None;
     'targets: for (t, &target) in strains.iter().enumerate() {
         // The increment is halved on each failure and then kept until the target is
@@ -471,6 +499,8 @@ pub fn compress(
         // sequence of ever smaller ones.
         let full = target - strain;
         let mut halvings = 0;
+        // Evaluations of the failed attempts, charged to the state that follows them.
+        let mut spent = 0;
         while strain < target {
             let increment = full / f64::powi(2.0, halvings as i32);
             let next = if target - (strain + increment) <= 1e-9 * full {
@@ -481,6 +511,24 @@ pub fn compress(
             let start = Instant::now();
             let mut trial = dofs.clone();
             clamp.predict(&mut trial, strain, next);
+            let mut predictor_evaluations = 0;
+            if let (Predictor::Secant, Some((s_prev, x_prev))) = (options.predictor, &previous) {
+                let f = (next - strain) / (strain - s_prev);
+                let mut secant: Vec<f64> = dofs
+                    .iter()
+                    .zip(x_prev)
+                    .map(|(x, p)| x + f * (x - p))
+                    .collect();
+                clamp.place_grips(&mut secant, next);
+                let affine_energy = tube.energy(&trial, &mut state);
+                let secant_energy = tube.energy(&secant, &mut state);
+                predictor_evaluations = 2;
+                if let (Ok(a), Ok(b)) = (affine_energy, secant_energy) {
+                    if b.total() < a.total() {
+                        trial = secant;
+                    }
+                }
+            }
             if let Some(imp) = &options.imperfection {
                 seed_imperfection(
                     tube,
@@ -497,11 +545,12 @@ pub fn compress(
             let outcome =
                 solve_with_updates(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
             state = obj.state;
-            let evaluations = obj.evaluations;
+            let evaluations = obj.evaluations + predictor_evaluations;
             let converged =
                 matches!(&outcome, Ok((r, _)) if r.termination == Termination::Converged);
             if !converged && halvings < options.max_halvings {
                 state.restore(&snapshot);
+                spent += evaluations;
                 halvings += 1;
                 continue;
             }
@@ -525,7 +574,7 @@ pub fn compress(
                 reaction_bottom_ev_per_a: bottom,
                 mid_strain: clamp.mid_strain(&trial),
                 iterations: report.iterations,
-                evaluations: evaluations + 1,
+                evaluations: spent + evaluations + 1,
                 restarts: report.restarts,
                 converged,
                 termination: report.termination.clone(),
@@ -546,7 +595,8 @@ pub fn compress(
                 ));
                 break 'targets;
             }
-            dofs = trial;
+            previous = Some((strain, std::mem::replace(&mut dofs, trial)));
+            spent = 0;
             // A preconditioner that let a step take many iterations no longer matches the
             // geometry (buckling, large rotations): build a fresh one for the next step.
             if report.iterations > options.refresh_preconditioner_after {

@@ -264,6 +264,17 @@ pub fn evaluation_count() -> usize {
     EVALUATIONS.load(std::sync::atomic::Ordering::Relaxed)
 }
 
+thread_local! {
+    /// Evaluations attempted (failed ones included) from this thread: the stress suite runs
+    /// one case per thread and charges each its own.
+    static THREAD_EVALUATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Energy-and-gradient evaluations attempted from this thread so far.
+pub fn thread_evaluation_count() -> usize {
+    THREAD_EVALUATIONS.with(std::cell::Cell::get)
+}
+
 /// The immutable discretisation of a tube.
 #[derive(Debug, Clone)]
 pub struct Tube {
@@ -582,6 +593,8 @@ impl Tube {
                 got: grad.len(),
             });
         }
+        // Counted before the terms run: an evaluation that fails costs time too.
+        THREAD_EVALUATIONS.with(|c| c.set(c.get() + 1));
         let locals = self.wall_locals(dofs);
         let mut wall_grads: Vec<Vec<f64>> = locals.iter().map(|x| vec![0.0; x.len()]).collect();
         let mut parts = EnergyParts::default();

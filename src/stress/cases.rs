@@ -21,8 +21,8 @@ pub enum Family {
     /// Ends held, stretched axially by 5-50 %: C-C bonds approach the 2 A cutoff of the
     /// three-neighbour lattice energy.
     Tension,
-    /// A bridged DWCNT (sp3 or sp2, the paper's laws, 0.5-4 %) whose inner wall is slid
-    /// along the axis by 0.5-6 A at the top grip: bridges break mid-step.
+    /// A bridged DWCNT (sp3 or sp2, the paper's laws, 0.5-4 %) whose inner wall, grips
+    /// included, is slid rigidly along the axis by 0.5-6 A: bridges break mid-step.
     BridgeBreak,
     /// Near-degenerate elements: 3-4 columns around, axial spans of 0.3-1 A, or one
     /// control point moved almost onto its neighbour.
@@ -75,9 +75,8 @@ pub enum Action {
     /// Free relaxation, then the scene's compression steps.
     Compress,
     /// Free relaxation, then the end rows held at the relaxed state mapped by: a rotation
-    /// by `twist_rad` times the axial fraction, an axial stretch, and an axial slide of the
-    /// innermost wall by `slide_a` times the axial fraction; one minimisation (re-solved
-    /// while bridges break).
+    /// by `twist_rad` times the axial fraction, an axial stretch, and a rigid axial slide of
+    /// the innermost wall by `slide_a`; one minimisation (re-solved while bridges break).
     Hold {
         twist_rad: f64,
         stretch: f64,
@@ -257,22 +256,29 @@ pub fn case(seed: u64, index: usize) -> Case {
     }
 }
 
+/// The tubes of the generated scenes: the first seven for any case, the last three (DWCNTs)
+/// for bridges.
+pub const WALL_SETS: [&[[u32; 2]]; 10] = [
+    &[[5, 5]],
+    &[[8, 0]],
+    &[[6, 4]],
+    &[[10, 10]],
+    &[[5, 5], [10, 10]],
+    &[[8, 0], [17, 0]],
+    &[[5, 5], [10, 10], [15, 15]],
+    &[[5, 5], [10, 10]],
+    &[[8, 0], [17, 0]],
+    &[[6, 6], [11, 11]],
+];
+
 /// A small valid scene: one to three walls, 12-40 A long, spans of 1.5-5 A, random
-/// quadrature, vdW model, pairs, preconditioner and imperfection. `two_walls` forces a
+/// quadrature, vdW model, pairs, preconditioner, predictor and imperfection. `two_walls` forces a
 /// DWCNT (for bridges).
 fn random_scene(d: &mut Draw, index: usize, two_walls: bool) -> Value {
     let wall_sets: &[&[[u32; 2]]] = if two_walls {
-        &[&[[5, 5], [10, 10]], &[[8, 0], [17, 0]], &[[6, 6], [11, 11]]]
+        &WALL_SETS[7..]
     } else {
-        &[
-            &[[5, 5]],
-            &[[8, 0]],
-            &[[6, 4]],
-            &[[10, 10]],
-            &[[5, 5], [10, 10]],
-            &[[8, 0], [17, 0]],
-            &[[5, 5], [10, 10], [15, 15]],
-        ]
+        &WALL_SETS[..7]
     };
     let walls = d.pick(wall_sets);
     let length_a = d.range(12.0, 40.0);
@@ -309,10 +315,12 @@ fn random_scene(d: &mut Draw, index: usize, two_walls: bool) -> Value {
         "solver": {
             "gradient_rms_tolerance_ev_per_a": d.log_range(1e-5, 1e-3),
             "relax_tolerance_ev_per_a": d.log_range(1e-6, 1e-4),
-            "max_iterations": 300 + d.below(1700),
+            "max_iterations": 200 + d.below(800),
             "memory": 3 + d.below(15),
             "max_halvings": d.below(5),
             "preconditioner": d.pick(&["none", "shell"]),
+            "predictor": d.pick(&["affine", "secant"]),
+            "refresh_preconditioner_after": 10 + d.below(50),
         },
         "output": {"vtu_every": 0},
     })

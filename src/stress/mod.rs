@@ -20,8 +20,6 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use rayon::prelude::*;
-
 use crate::material::sheet::relaxed_bond_length;
 use crate::potential::{default_rebo_path, Cutoff, Rebo};
 use crate::scene::run::{reference_cylinders, wall_references, WallReference};
@@ -49,8 +47,8 @@ pub enum Outcome {
     OutsideDomain,
     /// The scene was refused at load or build with a message naming the file and field.
     Rejected,
-    /// None of the above: a panic, NaN or infinity in a result, over the time bound, an
-    /// accepted malformed scene, or an error without a message.
+    /// None of the above: a panic, NaN or infinity in a result, over the time bound per
+    /// evaluation, an accepted malformed scene, or an error without a message.
     Unexplained,
 }
 
@@ -87,12 +85,16 @@ pub struct CaseRecord {
     pub detail: String,
     pub seconds: f64,
     pub dofs: usize,
-    /// Energy-and-gradient passes over all minimisations of the case.
+    /// Energy-and-gradient evaluations of the case (all of them, counted on its thread).
     pub evaluations: usize,
     pub iterations: u64,
     /// Bridge quadrature points that broke (0 without bridges).
     pub bridges_broken: f64,
 }
+
+/// Time a case may take besides its evaluations: parsing, building the tube (the local vdW
+/// kernels of a pair take about 0.3 s), the preconditioner's factorisations (s).
+pub const SET_UP_ALLOWANCE_S: f64 = 5.0;
 
 /// Suite settings.
 #[derive(Debug, Clone)]
@@ -101,8 +103,11 @@ pub struct SuiteOptions {
     /// Cases 0..cases, or exactly these.
     pub cases: usize,
     pub only: Option<Vec<usize>>,
-    /// A case slower than this is unexplained (s).
-    pub time_bound_s: f64,
+    /// A case whose wall time per energy-and-gradient evaluation exceeds this (s, per 1,000
+    /// DOFs beyond the first 1,000), after [`SET_UP_ALLOWANCE_S`], is unexplained: the
+    /// iteration caps bound the evaluations, so this bounds the time (a loop inside an
+    /// evaluation that does not end shows here, or at the watchdog).
+    pub seconds_per_evaluation_bound: f64,
     /// A case running this long ends the process with its replay command (a hang).
     pub hang_s: f64,
 }
@@ -113,7 +118,7 @@ impl Default for SuiteOptions {
             seed: 2026,
             cases: 1250,
             only: None,
-            time_bound_s: 120.0,
+            seconds_per_evaluation_bound: 0.25,
             hang_s: 900.0,
         }
     }
@@ -121,7 +126,7 @@ impl Default for SuiteOptions {
 
 #[derive(Debug, thiserror::Error)]
 pub enum StressError {
-    #[error("stress suite: loading REBO-II: {0}")]
+    #[error("stress suite: setting up REBO-II and the exact tubes: {0}")]
     Potential(String),
 }
 
@@ -143,10 +148,20 @@ impl Shared {
             let a0 = relaxed_bond_length(&r).map_err(|e| StressError::Potential(e.to_string()))?;
             rebo.insert(cutoff, (r, a0));
         }
-        Ok(Self {
+        let shared = Self {
             rebo,
             references: Mutex::new(HashMap::new()),
-        })
+        };
+        // The exact-tube references of the generated tubes, computed once up front so that
+        // no case's time includes them.
+        for walls in cases::WALL_SETS {
+            for cutoff in [Cutoff::MtbG2, Cutoff::Stock] {
+                shared
+                    .references(cutoff, walls)
+                    .map_err(StressError::Potential)?;
+            }
+        }
+        Ok(shared)
     }
 
     fn references(
@@ -204,24 +219,45 @@ pub fn run_suite(
         })
     };
     let done = std::sync::atomic::AtomicUsize::new(0);
+    let next = std::sync::atomic::AtomicUsize::new(0);
     let total = indices.len();
-    // Cases in parallel, one thread each: the small tubes gain little from threads inside
-    // an evaluation.
-    let records: Vec<CaseRecord> = indices
-        .par_iter()
-        .with_max_len(1)
-        .map(|&i| {
-            running
-                .lock()
-                .expect("not poisoned")
-                .insert(i, Instant::now());
-            let record = run_case(&shared, &case(options.seed, i), options.time_bound_s);
-            running.lock().expect("not poisoned").remove(&i);
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            progress(n, total, &record);
-            record
-        })
-        .collect();
+    let workers = rayon::current_num_threads();
+    // One case per worker thread, each inside its own one-thread rayon pool: the small tubes
+    // gain little from threads inside an evaluation, and with a shared pool a case waiting
+    // on its own parallel loop could steal and run another case, whose time would then be
+    // counted as its own.
+    let records: Mutex<Vec<CaseRecord>> = Mutex::new(Vec::with_capacity(total));
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .build()
+                    .expect("a one-thread pool");
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&i) = indices.get(k) else { break };
+                    running
+                        .lock()
+                        .expect("not poisoned")
+                        .insert(i, Instant::now());
+                    let record = pool.install(|| {
+                        run_case(
+                            &shared,
+                            &case(options.seed, i),
+                            options.seconds_per_evaluation_bound,
+                        )
+                    });
+                    running.lock().expect("not poisoned").remove(&i);
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    progress(n, total, &record);
+                    records.lock().expect("not poisoned").push(record);
+                }
+            });
+        }
+    });
+    let mut records = records.into_inner().expect("not poisoned");
+    records.sort_by_key(|r| r.index);
     finished.store(true, std::sync::atomic::Ordering::Relaxed);
     let _ = watchdog.join();
     Ok(records)
@@ -232,11 +268,11 @@ pub fn run_case_alone(c: &Case) -> Result<CaseRecord, StressError> {
     Ok(run_case(
         &Shared::new()?,
         c,
-        SuiteOptions::default().time_bound_s,
+        SuiteOptions::default().seconds_per_evaluation_bound,
     ))
 }
 
-fn run_case(shared: &Shared, c: &Case, time_bound_s: f64) -> CaseRecord {
+fn run_case(shared: &Shared, c: &Case, seconds_per_evaluation_bound: f64) -> CaseRecord {
     let start = Instant::now();
     let mut record = CaseRecord {
         index: c.index,
@@ -249,9 +285,13 @@ fn run_case(shared: &Shared, c: &Case, time_bound_s: f64) -> CaseRecord {
         iterations: 0,
         bridges_broken: 0.0,
     };
+    let evaluations0 = crate::shell::tube::thread_evaluation_count();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         execute(shared, c, &mut record)
     }));
+    // Every evaluation of the case, failed attempts and errors included (the case ran on
+    // this thread alone; the counts in the reports miss the attempts that ended in errors).
+    record.evaluations = crate::shell::tube::thread_evaluation_count() - evaluations0;
     let (outcome, detail) = match result {
         Ok(r) => r,
         Err(payload) => {
@@ -270,10 +310,15 @@ fn run_case(shared: &Shared, c: &Case, time_bound_s: f64) -> CaseRecord {
         record.outcome = Outcome::Unexplained;
         record.detail = "an outcome without a message".into();
     }
-    if record.outcome != Outcome::Unexplained && record.seconds > time_bound_s {
+    // An evaluation costs about 5 us per DOF on these tubes (up to about 70 us with the exact
+    // vdW on 0.3 A spans, whose pairs grow with the point density): the bound per
+    // evaluation is for 1,000 DOFs and grows linearly beyond.
+    let per_evaluation = seconds_per_evaluation_bound * (record.dofs as f64 / 1000.0).max(1.0);
+    let bound = SET_UP_ALLOWANCE_S + per_evaluation * record.evaluations as f64;
+    if record.outcome != Outcome::Unexplained && record.seconds > bound {
         record.detail = format!(
-            "took {:.1} s, over the {time_bound_s} s bound ({})",
-            record.seconds, record.detail
+            "took {:.1} s for {} evaluations of {} DOFs, over the bound of {SET_UP_ALLOWANCE_S} s + {per_evaluation:.2} s per evaluation ({})",
+            record.seconds, record.evaluations, record.dofs, record.detail
         );
         record.outcome = Outcome::Unexplained;
     }
@@ -365,7 +410,6 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
         Ok(r) => r,
         Err(e) => return classify_error(&e),
     };
-    record.evaluations += report.evaluations;
     record.iterations += report.iterations;
     let relaxed = classify(&report, &dofs);
     if relaxed.0 != Outcome::Converged || matches!(c.action, Action::Relax { .. }) {
@@ -392,7 +436,6 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
                 Ok(r) => r,
                 Err(e) => return classify_error(&e),
             };
-            record.evaluations += run.records.iter().map(|r| r.evaluations).sum::<usize>();
             record.iterations += run.records.iter().map(|r| r.iterations).sum::<u64>();
             record.bridges_broken = alive0 - run.records.last().map_or(alive0, |r| r.bridges_alive);
             if !finite {
@@ -429,7 +472,6 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
             record.bridges_broken = alive0 - obj.state.bridges_alive();
             match out {
                 Ok((r, resolves)) => {
-                    record.evaluations += r.evaluations;
                     record.iterations += r.iterations;
                     let (o, d) = classify(&r, &dofs);
                     (o, format!("{d}; {resolves} re-solves"))
@@ -484,7 +526,8 @@ fn perturb(
 
 /// The held-end map of [`Action::Hold`], applied to every DOF (the held rows take their
 /// prescribed positions from it): rotation by `twist` s, z scaled by 1 + `stretch` about
-/// the bottom, wall 0 slid by `slide` s along z, s the axial fraction from the bottom.
+/// the bottom, s the axial fraction from the bottom, and wall 0 slid rigidly by `slide`
+/// along z (every bridge sheared by it, the inner wall itself not strained).
 fn hold_map(tube: &Tube, dofs: &mut [f64], twist: f64, stretch: f64, slide: f64) {
     let zs = dofs.iter().skip(2).step_by(3);
     let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &z| {
@@ -500,7 +543,7 @@ fn hold_map(tube: &Tube, dofs: &mut [f64], twist: f64, stretch: f64, slide: f64)
         dofs[k + 1] = sin * x + cos * y;
         dofs[k + 2] = lo + (z - lo) * (1.0 + stretch);
         if k < inner_end && k >= tube.offset(0) {
-            dofs[k + 2] += slide * s;
+            dofs[k + 2] += slide;
         }
     }
 }

@@ -99,6 +99,16 @@ pub fn malformed(below: &mut dyn FnMut(usize) -> usize, mut base: Value) -> (Str
         ),
         ("/solver/memory", Some(json!(0)), "non-physical value"),
         (
+            "/solver/refresh_preconditioner_after",
+            Some(json!(0)),
+            "non-physical value",
+        ),
+        (
+            "/solver/predictor",
+            Some(json!("quadratic")),
+            "unknown variant",
+        ),
+        (
             "/solver/max_iterations",
             Some(json!(0)),
             "non-physical value",
