@@ -100,10 +100,11 @@ fn relaxed_dwcnt_spacing_and_vdw_energy_match_lammps_within_2_percent() {
         e.intrawall_ev,
         num(&f, "rebo_energy_ev"),
     );
-    // The issue asks for 2 %; measured -0.003 % and -0.06 %, guarded at 0.1 % and 0.5 %.
-    assert!((spacing / s_l - 1.0).abs() < 1e-3);
-    assert!((e.vdw_ev / e_l - 1.0).abs() < 5e-3);
-    assert!((length / l_l - 1.0).abs() < 1e-4);
+    // README: spacing -0.003 %, vdW energy -0.06 %, length -0.0001 %; guarded at 0.01 %,
+    // 0.1 % and 0.0005 %.
+    assert!((spacing / s_l - 1.0).abs() < 1e-4);
+    assert!((e.vdw_ev / e_l - 1.0).abs() < 1e-3);
+    assert!((length / l_l - 1.0).abs() < 5e-6);
 }
 
 #[test]
