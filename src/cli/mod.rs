@@ -1,6 +1,8 @@
 //! Command-line interface. Only this module knows clap: parse -> validated options -> run.
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod fit;
@@ -32,6 +34,33 @@ enum Command {
     Run(run::Args),
     /// The seeded, randomised stress suite: every solve must end converged or with a typed reason.
     Stress(stress::Args),
+}
+
+/// The staging directory of an output directory `out`: `out.partial` beside it (`runs/x/`
+/// and `runs/x` both stage in `runs/x.partial`), emptied of a stale earlier attempt and
+/// created. `example` names a valid `--out` in the error for a path without a final name.
+pub(crate) fn staging_dir(out: &Path, example: &str) -> anyhow::Result<PathBuf> {
+    let Some(leaf) = out.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        anyhow::bail!(
+            "--out {} does not name a directory. Fix: give a path such as {example}",
+            out.display()
+        );
+    };
+    let partial = out
+        .parent()
+        .unwrap_or_else(|| Path::new(""))
+        .join(format!("{leaf}.partial"));
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .with_context(|| format!("removing the stale {}", partial.display()))?;
+    }
+    std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
+    Ok(partial)
+}
+
+/// Write `text` to `path`, naming the file in the error.
+pub(crate) fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn main() -> ExitCode {

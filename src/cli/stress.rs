@@ -7,19 +7,21 @@
 //! unexplained.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use cntqc::stress::{case, run_suite, summarise, CaseRecord, Outcome, SuiteOptions};
 
+use super::{staging_dir, write_text};
+
 #[derive(clap::Args)]
 pub struct Args {
     /// Suite seed: case I of seed S is the same on every machine.
-    #[arg(long, default_value_t = 2026)]
+    #[arg(long, default_value_t = SuiteOptions::default().seed)]
     seed: u64,
     /// Number of cases (one in five is a malformed scene, the rest are solves).
-    #[arg(long, default_value_t = 1250)]
+    #[arg(long, default_value_t = SuiteOptions::default().cases)]
     cases: usize,
     /// Run only these case indices (comma-separated), printing each case's scene.
     #[arg(long, value_delimiter = ',', value_name = "I,J,...")]
@@ -29,7 +31,7 @@ pub struct Args {
     out: PathBuf,
     /// A case slower than this per energy-and-gradient evaluation (per 1,000 DOFs beyond the
     /// first 1,000), after 5 s of set-up, counts as unexplained (s).
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = SuiteOptions::default().seconds_per_evaluation_bound)]
     seconds_per_evaluation_bound: f64,
 }
 
@@ -136,17 +138,7 @@ fn csv_field(text: &str) -> String {
 
 fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::Result<()> {
     let out = &args.out;
-    let Some(leaf) = out.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-        bail!(
-            "--out {} does not name a directory. Fix: give a path such as stress",
-            out.display()
-        );
-    };
-    let partial = out.with_file_name(format!("{leaf}.partial"));
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial)
-            .with_context(|| format!("removing {}", partial.display()))?;
-    }
+    let partial = staging_dir(out, "stress")?;
     std::fs::create_dir_all(partial.join("failures"))
         .with_context(|| format!("creating {}", partial.display()))?;
     let mut csv = String::from(
@@ -181,7 +173,7 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
                 "action": c.action,
                 "scene_text": c.scene_text,
             }))?;
-            write(
+            write_text(
                 &partial
                     .join("failures")
                     .join(format!("case_{:04}.json", r.index)),
@@ -189,7 +181,7 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
             )?;
         }
     }
-    write(&partial.join("cases.csv"), &csv)?;
+    write_text(&partial.join("cases.csv"), &csv)?;
     let summary = serde_json::json!({
         "seed": args.seed,
         "cases": records.len(),
@@ -201,18 +193,14 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
         "threads": rayon::current_num_threads(),
         "units": {"seconds": "s (wall time of one case)"},
     });
-    write(
+    write_text(
         &partial.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
-    write(&partial.join("summary.md"), &summary_markdown(records))?;
+    write_text(&partial.join("summary.md"), &summary_markdown(records))?;
     if out.exists() {
         std::fs::remove_dir_all(out).with_context(|| format!("removing {}", out.display()))?;
     }
     std::fs::rename(&partial, out)
         .with_context(|| format!("renaming {} to {}", partial.display(), out.display()))
-}
-
-fn write(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }

@@ -12,6 +12,7 @@ use cntqc::scene::Scene;
 use serde_json::json;
 
 use super::Args;
+use crate::cli::{staging_dir, write_text};
 
 fn sha256_file(path: &Path) -> anyhow::Result<String> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
@@ -74,21 +75,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     };
     let rebo = Rebo::load(&rebo_path, scene.potential.cutoff.into())
         .with_context(|| format!("loading {}", rebo_path.display()))?;
-    // The staging directory sits beside DIR (`runs/x/` and `runs/x` stage in `runs/x.partial`).
-    let Some(leaf) = out.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-        bail!(
-            "--out {} does not name a directory. Fix: give a path such as runs/my_run",
-            out.display()
-        );
-    };
-    let partial = out
-        .parent()
-        .unwrap_or_else(|| Path::new(""))
-        .join(format!("{leaf}.partial"));
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial)
-            .with_context(|| format!("removing the stale {}", partial.display()))?;
-    }
+    let partial = staging_dir(&out, "runs/my_run")?;
     let morph = partial.join("morphology");
     std::fs::create_dir_all(&morph).with_context(|| format!("creating {}", morph.display()))?;
 
@@ -243,10 +230,6 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 fn provenance(
