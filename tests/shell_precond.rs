@@ -139,7 +139,7 @@ fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() 
         let p = ShellPreconditioner::new(&tube, &x, Some(&fixed)).unwrap();
         let mut rng = Rng::new(5);
         let y: Vec<f64> = x.iter().map(|v| v + 0.05 * rng.sym()).collect();
-        let again = p.rebuild(&tube, &y, Some(&fixed)).unwrap();
+        let again = p.rebuild(&tube, &y, Some(&fixed), 0.0).unwrap();
         let fresh = ShellPreconditioner::new(&tube, &y, Some(&fixed)).unwrap();
         assert!(again.shares_symbolic(&p) && !fresh.shares_symbolic(&p));
         assert_eq!(again.ordering(), fresh.ordering());
@@ -163,4 +163,115 @@ fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() 
         fills.push(p.ordering());
     }
     assert_eq!(fills, [Ordering::Amd, Ordering::AxialBand]);
+}
+
+/// The initial-stress stiffness of P is the exact stress part of the Hessian of the linear
+/// membrane energy E_lin = sum w (1/2) E : A : E, E = (C - I) / 2, that P's membrane rows
+/// linearise: along any direction u, u^T (P(1) - P(0)) u = d^2 E_lin(x + t u)/dt^2 at 0
+/// minus the material part sum w dE : A : dE. The second derivative comes from a five-point
+/// stencil, exact for E_lin(x + t u), a quartic in t. On a compressed, sheared DWCNT.
+#[test]
+fn initial_stress_stiffness_is_the_stress_part_of_the_membrane_hessian() {
+    use cntqc::shell::precond::{POISSON, YOUNG_2D_EV_PER_A2};
+    use cntqc::shell::wall::point_kinematics;
+    let s = scene(VdwModel::Local, PreconditionerKind::Shell);
+    let (tube, x0) = common::scene_tube(&s);
+    let mut rng = Rng::new(11);
+    // 3 % axial compression, a twist-like shear and noise.
+    let x: Vec<f64> = x0
+        .chunks(3)
+        .flat_map(|p| {
+            let z = 0.97 * p[2];
+            [p[0] - 0.01 * z * p[1], p[1] + 0.01 * z * p[0], z]
+        })
+        .map(|v| v + 0.01 * rng.sym())
+        .collect();
+    let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
+    let a = [
+        [ym, ym * POISSON, 0.0],
+        [ym * POISSON, ym, 0.0],
+        [0.0, 0.0, ym * 0.5 * (1.0 - POISSON)],
+    ];
+    let quad = |e: [f64; 3], f: [f64; 3]| -> f64 {
+        (0..3)
+            .map(|i| (0..3).map(|j| e[i] * a[i][j] * f[j]).sum::<f64>())
+            .sum()
+    };
+    // E_lin at y, and the material part along u at y.
+    let membrane = |y: &[f64], u: &[f64]| -> (f64, f64) {
+        let (mut energy, mut material) = (0.0, 0.0);
+        for (i, wall) in tube.walls().iter().enumerate() {
+            let (dy, du) = (tube.wall_dofs(i, y), tube.wall_dofs(i, u));
+            for e in 0..wall.elements().len() {
+                let (ye, ue) = (wall.gather(e, &dy), wall.gather(e, &du));
+                for qp in wall.element_points(e) {
+                    let geo = point_kinematics(qp, &ye).unwrap();
+                    let [x1, x2] = geo.tangents;
+                    let (mut u1, mut u2) = (ue[0] * 0.0, ue[0] * 0.0);
+                    for (k, uk) in ue.iter().enumerate() {
+                        u1 += uk * qp.grad[k][0];
+                        u2 += uk * qp.grad[k][1];
+                    }
+                    let strain = [
+                        0.5 * (x1.dot(&x1) - 1.0),
+                        0.5 * (x2.dot(&x2) - 1.0),
+                        x1.dot(&x2),
+                    ];
+                    let d = [x1.dot(&u1), x2.dot(&u2), x1.dot(&u2) + x2.dot(&u1)];
+                    energy += qp.weight * 0.5 * quad(strain, strain);
+                    material += qp.weight * quad(d, d);
+                }
+            }
+        }
+        (energy, material)
+    };
+    for trial in 0..3 {
+        let u: Vec<f64> = (0..x.len()).map(|_| rng.sym()).collect();
+        let h = 1e-3;
+        let at = |t: f64| -> f64 {
+            let y: Vec<f64> = x.iter().zip(&u).map(|(a, b)| a + t * b).collect();
+            membrane(&y, &u).0
+        };
+        let second = (-at(2.0 * h) + 16.0 * at(h) - 30.0 * at(0.0) + 16.0 * at(-h) - at(-2.0 * h))
+            / (12.0 * h * h);
+        let stress_part = second - membrane(&x, &u).1;
+        let p1 = ShellPreconditioner::quadratic_form(&tube, &x, 1.0, &u).unwrap();
+        let p0 = ShellPreconditioner::quadratic_form(&tube, &x, 0.0, &u).unwrap();
+        let half = ShellPreconditioner::quadratic_form(&tube, &x, 0.5, &u).unwrap();
+        let geo = p1 - p0;
+        let rel = (geo - stress_part).abs() / stress_part.abs();
+        println!(
+            "direction {trial}: u^T K_sigma u = {geo:.6e} (P), {stress_part:.6e} (stencil), rel {rel:.1e}; u^T P(0) u = {p0:.4e}"
+        );
+        assert!(rel < 1e-6, "{rel}");
+        assert!(((half - p0) - 0.5 * geo).abs() < 1e-9 * p0.abs());
+    }
+}
+
+/// Under mild compression the full initial-stress share keeps P positive definite; far
+/// past the shell's buckling strain it does not, and the factor falls back to a smaller
+/// share (halved, then none) instead of failing.
+#[test]
+fn stressed_preconditioner_falls_back_where_it_is_indefinite() {
+    let s = scene(VdwModel::Local, PreconditionerKind::Shell);
+    let (tube, x0) = common::scene_tube(&s);
+    // The scene's grips: both ends of every wall held (with a free inner wall its sliding
+    // and twist would be held by the regularisation alone, and any stress would tip them).
+    let grips = cntqc::shell::loading::Compression::new(&tube, &x0, 2).unwrap();
+    let fixed = grips.fixed().to_vec();
+    let squeeze = |f: f64| -> Vec<f64> {
+        let mut x = x0.clone();
+        grips.predict(&mut x, 0.0, f);
+        x
+    };
+    let mild = ShellPreconditioner::with_stress(&tube, &squeeze(0.01), Some(&fixed), 1.0).unwrap();
+    let hard = ShellPreconditioner::with_stress(&tube, &squeeze(0.4), Some(&fixed), 1.0).unwrap();
+    println!(
+        "share carried: {} at 1 % compression, {} at 40 %",
+        mild.stress_share(),
+        hard.stress_share()
+    );
+    assert_eq!(mild.stress_share(), 1.0);
+    assert!(hard.stress_share() < 1.0);
+    assert!(ShellPreconditioner::with_stress(&tube, &x0, None, 1.5).is_err());
 }

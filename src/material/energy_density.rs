@@ -198,7 +198,20 @@ impl EnergyDensity {
         k: Sym2,
         eta: Vec2,
     ) -> Result<Evaluation, MaterialError> {
-        let (w, g) = match self.gradient_fast(c, k, eta)? {
+        let frame = self.dual_frame(c, k)?;
+        self.evaluate_in(&frame, c, k, eta)
+    }
+
+    /// [`Self::evaluate_at_shift`] with the (C, K) part of the neighbourhood computed once
+    /// ([`Self::dual_frame`]): the inner relaxation calls it at one (C, K) and several shifts.
+    fn evaluate_in(
+        &self,
+        frame: &DualFrame,
+        c: Sym2,
+        k: Sym2,
+        eta: Vec2,
+    ) -> Result<Evaluation, MaterialError> {
+        let (w, g) = match self.gradient_fast(frame, eta)? {
             Some(wg) => wg,
             None => {
                 let (w, g) = gradient(
@@ -227,32 +240,39 @@ impl EnergyDensity {
         })
     }
 
+    /// The shift-independent part of the neighbourhood at (C, K), in forward-mode duals over
+    /// the eight inputs: the local frame and the six second-neighbour chords (which are
+    /// mapped at zero shift).
+    fn dual_frame(&self, c: Sym2, k: Sym2) -> Result<DualFrame, MaterialError> {
+        let x = [c.xx, c.yy, c.xy, k.xx, k.yy, k.xy];
+        let v: [D8; 6] = std::array::from_fn(|i| dual_variable(x[i], i));
+        let frame = LocalFrame::new([v[0], v[1], v[2]], [v[3], v[4], v[5]])?;
+        let zero = [D8::from_re(0.0); 2];
+        let second: [[GVec3<D8>; 2]; 3] = std::array::from_fn(|m| {
+            [
+                frame.map(self.second[m][0], zero),
+                frame.map(self.second[m][1], zero),
+            ]
+        });
+        let second_re = second.map(|pair| pair.map(|p| dual_re(&p)));
+        Ok(DualFrame {
+            frame,
+            second,
+            second_re,
+        })
+    }
+
     /// W and dW/d(C, K, eta) by forward-mode kinematics and the reverse-mode site energy;
     /// `None` if the site is not fully bonded.
     fn gradient_fast(
         &self,
-        c: Sym2,
-        k: Sym2,
+        f: &DualFrame,
         eta: Vec2,
     ) -> Result<Option<(f64, [f64; 8])>, MaterialError> {
-        type D8 = num_dual::DualSVec64<8>;
-        let x = [c.xx, c.yy, c.xy, k.xx, k.yy, k.xy, eta.x, eta.y];
-        let v: [D8; 8] = std::array::from_fn(|i| {
-            let mut d = D8::from_re(x[i]);
-            d.eps = num_dual::Derivative::derivative_generic(
-                nalgebra::Const::<8>,
-                nalgebra::Const::<1>,
-                i,
-            );
-            d
-        });
-        let (first, second) =
-            self.neighbourhood([v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7]])?;
-        let re = |p: &GVec3<D8>| GVec3::new(p.x.re, p.y.re, p.z.re);
-        let f_re: [GVec3<f64>; 3] = std::array::from_fn(|m| re(&first[m]));
-        let s_re: [[GVec3<f64>; 2]; 3] =
-            std::array::from_fn(|m| [re(&second[m][0]), re(&second[m][1])]);
-        let Some(sg) = self.rebo.site_energy_gradient(&f_re, &s_re)? else {
+        let shift = [dual_variable(eta.x, 6), dual_variable(eta.y, 7)];
+        let first: [GVec3<D8>; 3] = std::array::from_fn(|m| f.frame.map(self.bonds[m], shift));
+        let f_re: [GVec3<f64>; 3] = first.map(|p| dual_re(&p));
+        let Some(sg) = self.rebo.site_energy_gradient(&f_re, &f.second_re)? else {
             return Ok(None);
         };
         let mut g = [0.0; 8];
@@ -266,10 +286,14 @@ impl EnergyDensity {
                 }
             }
         };
-        for m in 0..3 {
-            add(&first[m], &sg.first[m]);
-            add(&second[m][0], &sg.second[m][0]);
-            add(&second[m][1], &sg.second[m][1]);
+        for ((p, bar), (pair, bars)) in first
+            .iter()
+            .zip(&sg.first)
+            .zip(f.second.iter().zip(&sg.second))
+        {
+            add(p, bar);
+            add(&pair[0], &bars[0]);
+            add(&pair[1], &bars[1]);
         }
         let area = self.lattice.area_per_atom();
         Ok(Some((sg.energy / area, g.map(|v| v / area))))
@@ -369,7 +393,8 @@ impl EnergyDensity {
         k: Sym2,
         guess: &mut ShiftGuess,
     ) -> Result<Evaluation, MaterialError> {
-        let mut e = self.evaluate_at_shift(c, k, guess.eta)?;
+        let frame = self.dual_frame(c, k)?;
+        let mut e = self.evaluate_in(&frame, c, k, guess.eta)?;
         if e.w_eta.norm() < self.shift_tol {
             return Ok(e);
         }
@@ -380,7 +405,7 @@ impl EnergyDensity {
                 (false, Some(h)) => h,
                 (false, None) => continue,
                 (true, _) => {
-                    let Some(h) = self.shift_hessian_fd(c, k, &e)?.and_then(|h| {
+                    let Some(h) = self.shift_hessian_fd(&frame, c, k, &e)?.and_then(|h| {
                         (h[(0, 0)] > 0.0 && h.determinant() > 0.0)
                             .then(|| h.try_inverse())
                             .flatten()
@@ -397,7 +422,7 @@ impl EnergyDensity {
                 let step = -(h_inv * e.w_eta);
                 // A trial outside the potential's domain ends the chord iteration (the
                 // damped Newton fallback below copes), it is not an error.
-                let Ok(next) = self.evaluate_at_shift(c, k, e.eta + step) else {
+                let Ok(next) = self.evaluate_in(&frame, c, k, e.eta + step) else {
                     break;
                 };
                 if next.w_eta.norm() >= 0.5 * previous {
@@ -428,7 +453,7 @@ impl EnergyDensity {
         let (eta, steps) = self.relax_shift(c, k, e.eta)?;
         guess.eta = eta;
         guess.h_inv = None;
-        let mut e = self.evaluate_at_shift(c, k, eta)?;
+        let mut e = self.evaluate_in(&frame, c, k, eta)?;
         e.newton_steps = steps;
         Ok(e)
     }
@@ -439,16 +464,17 @@ impl EnergyDensity {
     /// converged shift. `None` if it is not finite.
     fn shift_hessian_fd(
         &self,
+        frame: &DualFrame,
         c: Sym2,
         k: Sym2,
         e: &Evaluation,
     ) -> Result<Option<nalgebra::Matrix2<f64>>, MaterialError> {
         const H: f64 = 1e-6;
         let gx = self
-            .evaluate_at_shift(c, k, e.eta + Vec2::new(H, 0.0))?
+            .evaluate_in(frame, c, k, e.eta + Vec2::new(H, 0.0))?
             .w_eta;
         let gy = self
-            .evaluate_at_shift(c, k, e.eta + Vec2::new(0.0, H))?
+            .evaluate_in(frame, c, k, e.eta + Vec2::new(0.0, H))?
             .w_eta;
         let hxx = (gx.x - e.w_eta.x) / H;
         let hyy = (gy.y - e.w_eta.y) / H;
@@ -486,6 +512,28 @@ impl EnergyDensity {
         })?;
         Ok(hxx - hxe * inv * hxe.transpose())
     }
+}
+
+/// Forward-mode duals over the eight inputs (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1,
+/// eta_2).
+type D8 = num_dual::DualSVec64<8>;
+
+/// See [`EnergyDensity::dual_frame`].
+struct DualFrame {
+    frame: LocalFrame<D8>,
+    second: [[GVec3<D8>; 2]; 3],
+    second_re: [[GVec3<f64>; 2]; 3],
+}
+
+/// Input `i` of the eight as a dual with unit derivative `i`.
+fn dual_variable(x: f64, i: usize) -> D8 {
+    let mut d = D8::from_re(x);
+    d.eps = num_dual::Derivative::derivative_generic(nalgebra::Const::<8>, nalgebra::Const::<1>, i);
+    d
+}
+
+fn dual_re(p: &GVec3<D8>) -> GVec3<f64> {
+    GVec3::new(p.x.re, p.y.re, p.z.re)
 }
 
 /// The eight variables (C_xx, C_yy, C_xy, K_xx, K_yy, K_xy, eta_1, eta_2) as one vector.

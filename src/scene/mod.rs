@@ -320,6 +320,11 @@ pub struct SolverSpec {
     /// iterations of one minimisation.
     #[serde(default = "default_refresh_after")]
     pub refresh_preconditioner_after: u64,
+    /// With the shell preconditioner: the share (0 to 1) of the membrane's initial-stress
+    /// (geometric) stiffness in P, which softens P along the buckling modes as compression
+    /// softens the tube (halved, then dropped, where it would make P indefinite).
+    #[serde(default)]
+    pub preconditioner_stress: f64,
 }
 
 fn default_refresh_after() -> u64 {
@@ -337,6 +342,7 @@ impl Default for SolverSpec {
             preconditioner: PreconditionerKind::None,
             predictor: crate::shell::loading::Predictor::Affine,
             refresh_preconditioner_after: default_refresh_after(),
+            preconditioner_stress: 0.0,
         }
     }
 }
@@ -706,6 +712,14 @@ impl Scene {
                 "rebuild the preconditioner after at least 1 iteration (40 is the default)",
             );
         }
+        let share = self.solver.preconditioner_stress;
+        if !(share.is_finite() && (0.0..=1.0).contains(&share)) {
+            return bad(
+                "solver.preconditioner_stress",
+                format!("{share}"),
+                "a share of the initial-stress stiffness between 0 (none) and 1 (all of it)",
+            );
+        }
         if self.solver.max_iterations == 0 {
             return bad(
                 "solver.max_iterations",
@@ -851,6 +865,7 @@ impl Scene {
             memory: self.solver.memory,
             preconditioner: self.solver.preconditioner,
             refresh_preconditioner_after: self.solver.refresh_preconditioner_after,
+            preconditioner_stress: self.solver.preconditioner_stress,
             ..RelaxOptions::default()
         }
     }

@@ -34,9 +34,9 @@ use super::wall::{point_kinematics, NODES};
 use crate::math::{Mat3, Vec3};
 
 /// REBO-II flat sheet, 242.9 N/m in eV/A^2.
-const YOUNG_2D_EV_PER_A2: f64 = 15.161;
-const POISSON: f64 = 0.397;
-const BENDING_RIGIDITY_EV: f64 = 1.402;
+pub const YOUNG_2D_EV_PER_A2: f64 = 15.161;
+pub const POISSON: f64 = 0.397;
+pub const BENDING_RIGIDITY_EV: f64 = 1.402;
 /// Regularisation, relative to the mean diagonal.
 const REGULARISATION: f64 = 1e-6;
 
@@ -64,6 +64,8 @@ pub struct ShellPreconditioner {
     /// amplifies there the round-off of the solve (by the inverse of the regularisation);
     /// the energy does not change along them, so the projection loses nothing.
     rigid: Vec<Vec<f64>>,
+    /// The share of the initial-stress stiffness in P (0: none).
+    stress: f64,
 }
 
 /// The fill-reducing ordering the factorisation uses.
@@ -81,6 +83,16 @@ impl std::fmt::Debug for ShellPreconditioner {
             .field("free_dofs", &self.free.len())
             .finish()
     }
+}
+
+/// What [`ShellPreconditioner::assemble`] returns.
+struct Assembled {
+    blocks: NodeBlocks,
+    geometric: Option<NodeBlocks>,
+    /// Fractional axial position of every node, for the fill-reducing ordering.
+    axial: Vec<f64>,
+    /// Seconds spent on the pattern.
+    pattern_s: f64,
 }
 
 /// Node-level sparse accumulation: for each global node (control point), its sorted
@@ -121,6 +133,47 @@ impl NodeBlocks {
         }
     }
 
+    /// u^T B u over the node blocks (u a DOF vector; entries past the nodes ignored).
+    fn quadratic_form(&self, u: &[f64]) -> f64 {
+        let mut q = 0.0;
+        for i in 0..self.start.len() - 1 {
+            for k in self.start[i]..self.start[i + 1] {
+                let j = self.nbr[k];
+                let b = &self.blocks[k];
+                for r in 0..3 {
+                    for c in 0..3 {
+                        q += u[3 * i + r] * b[r][c] * u[3 * j + c];
+                    }
+                }
+            }
+        }
+        q
+    }
+
+    /// The same pattern with every block zero.
+    fn zeroed(&self) -> Self {
+        Self {
+            start: self.start.clone(),
+            nbr: self.nbr.clone(),
+            blocks: vec![[[0.0; 3]; 3]; self.blocks.len()],
+        }
+    }
+
+    /// self + s other, on the same pattern.
+    fn plus_scaled(&self, other: &Self, s: f64) -> Self {
+        let blocks = self
+            .blocks
+            .iter()
+            .zip(&other.blocks)
+            .map(|(a, b)| std::array::from_fn(|r| std::array::from_fn(|c| a[r][c] + s * b[r][c])))
+            .collect();
+        Self {
+            start: self.start.clone(),
+            nbr: self.nbr.clone(),
+            blocks,
+        }
+    }
+
     fn add_block(&mut self, i: usize, j: usize, m: &Mat3) {
         let k = self.position(i, j);
         let b = &mut self.blocks[k];
@@ -139,7 +192,18 @@ impl ShellPreconditioner {
         x: &[f64],
         fixed: Option<&[bool]>,
     ) -> Result<Self, PreconditionerError> {
-        Self::build(tube, x, fixed, None)
+        Self::build(tube, x, fixed, 0.0, None)
+    }
+
+    /// [`Self::new`] with the initial-stress (geometric) stiffness of the membrane stress
+    /// at `x` added, scaled by `stress` (0: none, 1: all of it); see [`Self::build`].
+    pub fn with_stress(
+        tube: &Tube,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+        stress: f64,
+    ) -> Result<Self, PreconditionerError> {
+        Self::build(tube, x, fixed, stress, None)
     }
 
     /// P assembled and factored again at `x`, for the same tube and fixed DOFs, reusing
@@ -150,21 +214,120 @@ impl ShellPreconditioner {
         tube: &Tube,
         x: &[f64],
         fixed: Option<&[bool]>,
+        stress: f64,
     ) -> Result<Self, PreconditionerError> {
         Self::build(
             tube,
             x,
             fixed,
+            stress,
             Some((self.pattern, self.symbolic.clone(), self.ordering)),
         )
     }
 
+    /// The share of the initial-stress stiffness this factor carries (the requested one,
+    /// or less when that was not positive definite).
+    pub fn stress_share(&self) -> f64 {
+        self.stress
+    }
+
+    /// Assemble and factor P. With `stress` > 0 the membrane's initial-stress stiffness
+    /// stress * w S_ab (dx_,a . dx_,b) is added, S = A (C - I) / 2 the linear-elastic
+    /// membrane stress at `x`: under compression it softens P along the buckling modes as
+    /// it softens the true Hessian, so L-BFGS no longer has to learn them. Past a
+    /// bifurcation it can make P indefinite; then the share is halved once and, if that
+    /// fails too, dropped (the factor records which share it carries).
     fn build(
         tube: &Tube,
         x: &[f64],
         fixed: Option<&[bool]>,
+        stress: f64,
         reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
     ) -> Result<Self, PreconditionerError> {
+        if !(stress.is_finite() && (0.0..=1.0).contains(&stress)) {
+            return Err(PreconditionerError::Build(format!(
+                "the initial-stress share {stress} must lie in [0, 1]"
+            )));
+        }
+        let t0 = std::time::Instant::now();
+        let n = tube.dof_count();
+        let nodes = tube.period_offset().unwrap_or(n) / 3;
+        let Assembled {
+            blocks,
+            geometric,
+            axial,
+            pattern_s: t1,
+        } = Self::assemble(tube, x, stress > 0.0)?;
+        let t2 = t0.elapsed().as_secs_f64();
+        // The requested share of the initial-stress stiffness, then half of it, then none.
+        let shares: &[f64] = if geometric.is_some() {
+            &[1.0, 0.5, 0.0]
+        } else {
+            &[0.0]
+        };
+        let mut r = Err(PreconditionerError::Build("no factorisation tried".into()));
+        for &share in shares {
+            let combined;
+            let m = match (&geometric, share > 0.0) {
+                (Some(g), true) => {
+                    combined = blocks.plus_scaled(g, share * stress);
+                    &combined
+                }
+                _ => &blocks,
+            };
+            r = Self::factor(m, n, nodes, fixed, &axial, reuse.clone()).map(|mut p| {
+                p.stress = share * stress;
+                p
+            });
+            match &r {
+                Ok(_) => break,
+                Err(e) if std::env::var_os("CNTQC_PROFILE").is_some() => {
+                    eprintln!("preconditioner: initial-stress share {share} not usable: {e}");
+                }
+                Err(_) => {}
+            }
+        }
+        let r = r.map(|mut p| {
+            if !fixed.is_some_and(|f| f.iter().any(|&h| h)) {
+                p.rigid = rigid_modes(x, nodes);
+            }
+            p
+        });
+        if std::env::var_os("CNTQC_PROFILE").is_some() {
+            eprintln!(
+                "preconditioner: pattern {t1:.3} s, assembly {:.3} s, factor {:.3} s, {} node blocks",
+                t2 - t1,
+                t0.elapsed().as_secs_f64() - t2,
+                blocks.nbr.len()
+            );
+        }
+        r
+    }
+
+    /// The quadratic form u^T B u of the assembled operator at `x` (no DOF held, no
+    /// regularisation): the shell and vdW-spring stiffness plus `stress` times the
+    /// initial-stress stiffness. For tests and diagnostics.
+    pub fn quadratic_form(
+        tube: &Tube,
+        x: &[f64],
+        stress: f64,
+        u: &[f64],
+    ) -> Result<f64, PreconditionerError> {
+        let a = Self::assemble(tube, x, stress != 0.0)?;
+        let mut q = a.blocks.quadratic_form(u);
+        if let Some(g) = &a.geometric {
+            q += stress * g.quadratic_form(u);
+        }
+        Ok(q)
+    }
+
+    /// The operator's blocks at `x`: shell stiffness and vdW springs, and (if `with_stress`)
+    /// the initial-stress stiffness of unit share on the same pattern.
+    fn assemble(
+        tube: &Tube,
+        x: &[f64],
+        with_stress: bool,
+    ) -> Result<Assembled, PreconditionerError> {
         let t0 = std::time::Instant::now();
         let n = tube.dof_count();
         // Control points; a periodic tube's period vector T (the last 3 DOFs) is no node.
@@ -247,6 +410,7 @@ impl ShellPreconditioner {
             }
         }
         let mut blocks = NodeBlocks::new(adjacency);
+        let mut geometric = with_stress.then(|| blocks.zeroed());
         // Fractional axial position of every node, for the fill-reducing ordering.
         let mut axial = vec![0.0; nodes];
         for (w, wall) in walls.iter().enumerate() {
@@ -276,6 +440,8 @@ impl ShellPreconditioner {
                 let xe = wall.gather(e, &wall_dofs[w]);
                 // Element blocks summed over its quadrature points, then added once.
                 let mut local = [[Mat3::zeros(); NODES]; NODES];
+                // Initial-stress coefficients (times the 3 x 3 identity).
+                let mut geo_local = geometric.as_ref().map(|_| [[0.0f64; NODES]; NODES]);
                 for qp in wall.element_points(e) {
                     let Some(geo) = point_kinematics(qp, &xe) else {
                         return Err(PreconditionerError::Build(format!(
@@ -304,6 +470,25 @@ impl ShellPreconditioner {
                         })
                     });
                     let wq = qp.weight;
+                    if let Some(g) = geo_local.as_mut() {
+                        // S = A (C - I) / 2 (Voigt, engineering shear C_12).
+                        let e = [
+                            0.5 * (x1.dot(&x1) - 1.0),
+                            0.5 * (x2.dot(&x2) - 1.0),
+                            x1.dot(&x2),
+                        ];
+                        let sv: [f64; 3] = std::array::from_fn(|i| {
+                            a_mat[i][0] * e[0] + a_mat[i][1] * e[1] + a_mat[i][2] * e[2]
+                        });
+                        for (row, &[ga1, ga2]) in g.iter_mut().zip(&qp.grad) {
+                            for (v, &[gb1, gb2]) in row.iter_mut().zip(&qp.grad) {
+                                *v += wq
+                                    * (sv[0] * ga1 * gb1
+                                        + sv[1] * ga2 * gb2
+                                        + sv[2] * (ga1 * gb2 + ga2 * gb1));
+                            }
+                        }
+                    }
                     for a in 0..NODES {
                         for b in 0..NODES {
                             let mut blk =
@@ -318,6 +503,13 @@ impl ShellPreconditioner {
                 for (row, &na) in local.iter().zip(&el.nodes) {
                     for (blk, &nb) in row.iter().zip(&el.nodes) {
                         blocks.add_block(node_of(w, na), node_of(w, nb), blk);
+                    }
+                }
+                if let (Some(g), Some(gl)) = (geometric.as_mut(), geo_local.as_ref()) {
+                    for (row, &na) in gl.iter().zip(&el.nodes) {
+                        for (&v, &nb) in row.iter().zip(&el.nodes) {
+                            g.add_block(node_of(w, na), node_of(w, nb), &(Mat3::identity() * v));
+                        }
                     }
                 }
             }
@@ -339,22 +531,12 @@ impl ShellPreconditioner {
                 }
             }
         }
-        let t2 = t0.elapsed().as_secs_f64();
-        let r = Self::factor(&blocks, n, nodes, fixed, &axial, reuse).map(|mut p| {
-            if !fixed.is_some_and(|f| f.iter().any(|&h| h)) {
-                p.rigid = rigid_modes(x, nodes);
-            }
-            p
-        });
-        if std::env::var_os("CNTQC_PROFILE").is_some() {
-            eprintln!(
-                "preconditioner: pattern {t1:.3} s, assembly {:.3} s, factor {:.3} s, {} node blocks",
-                t2 - t1,
-                t0.elapsed().as_secs_f64() - t2,
-                blocks.nbr.len()
-            );
-        }
-        r
+        Ok(Assembled {
+            blocks,
+            geometric,
+            axial,
+            pattern_s: t1,
+        })
     }
 
     fn factor(
@@ -470,6 +652,7 @@ impl ShellPreconditioner {
             ordering,
             values: lvals,
             rigid: Vec::new(),
+            stress: 0.0,
         })
     }
 

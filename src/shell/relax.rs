@@ -30,10 +30,13 @@ pub trait Objective {
     fn energy_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, Self::Error>;
     /// An approximate inverse Hessian at `x` over the DOFs not `fixed`, if the objective has
     /// one ([`PreconditionerKind::Shell`]); `None` means plain L-BFGS.
+    /// `stress` is the share of the initial-stress stiffness to include
+    /// ([`RelaxOptions::preconditioner_stress`]).
     fn preconditioner(
         &mut self,
         _x: &[f64],
         _fixed: Option<&[bool]>,
+        _stress: f64,
     ) -> Option<Result<std::sync::Arc<dyn Precondition>, String>> {
         None
     }
@@ -99,6 +102,10 @@ pub struct RelaxOptions {
     /// of one minimisation (a preconditioned step before buckling takes 2-10).
     #[serde(default = "default_refresh")]
     pub refresh_preconditioner_after: u64,
+    /// With a preconditioner: the share (0 to 1) of the membrane's initial-stress stiffness
+    /// in P ([`super::precond::ShellPreconditioner::with_stress`]).
+    #[serde(default)]
+    pub preconditioner_stress: f64,
 }
 
 fn default_refresh() -> u64 {
@@ -116,6 +123,7 @@ impl Default for RelaxOptions {
             max_restarts: 3,
             preconditioner: PreconditionerKind::None,
             refresh_preconditioner_after: default_refresh(),
+            preconditioner_stress: 0.0,
         }
     }
 }
@@ -330,10 +338,12 @@ pub fn minimize<O: Objective>(
     let mut pc_start = std::time::Instant::now();
     let mut precond = match options.preconditioner {
         PreconditionerKind::None => None,
-        PreconditionerKind::Shell => match objective.preconditioner(dofs, fixed) {
-            Some(p) => Some(p.map_err(RelaxError::Solver)?),
-            None => None,
-        },
+        PreconditionerKind::Shell => {
+            match objective.preconditioner(dofs, fixed, options.preconditioner_stress) {
+                Some(p) => Some(p.map_err(RelaxError::Solver)?),
+                None => None,
+            }
+        }
     };
     let mut preconditioner_seconds = pc_start.elapsed().as_secs_f64();
     let mut rebuilds = 0;
@@ -444,7 +454,10 @@ pub fn minimize<O: Objective>(
             pc_start = std::time::Instant::now();
             let mut st = cell.borrow_mut();
             st.objective.drop_preconditioner();
-            if let Some(p) = st.objective.preconditioner(dofs, fixed) {
+            if let Some(p) = st
+                .objective
+                .preconditioner(dofs, fixed, options.preconditioner_stress)
+            {
                 precond = Some(p.map_err(RelaxError::Solver)?);
             }
             preconditioner_seconds += pc_start.elapsed().as_secs_f64();

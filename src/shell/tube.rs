@@ -820,6 +820,7 @@ impl super::relax::Objective for TubeObjective<'_> {
         &mut self,
         x: &[f64],
         fixed: Option<&[bool]>,
+        stress: f64,
     ) -> Option<Result<std::sync::Arc<dyn super::plbfgs::Precondition>, String>> {
         let mask = fixed.map_or_else(|| vec![false; x.len()], <[bool]>::to_vec);
         let stale = match &self.state.preconditioner {
@@ -830,8 +831,8 @@ impl super::relax::Objective for TubeObjective<'_> {
             _ => None,
         };
         let built = match stale {
-            Some(old) => old.rebuild(self.tube, x, fixed),
-            None => ShellPreconditioner::new(self.tube, x, fixed),
+            Some(old) => old.rebuild(self.tube, x, fixed, stress),
+            None => ShellPreconditioner::with_stress(self.tube, x, fixed, stress),
         };
         Some(
             built

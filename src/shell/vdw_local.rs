@@ -37,7 +37,7 @@ use rayon::prelude::*;
 
 use super::quadrature::{gauss_legendre, Rule1};
 use super::vdw::{LennardJones, VdwError};
-use super::wall::{AxialEnds, Wall, NODES};
+use super::wall::{AxialEnds, QuadraturePoint, Wall, NODES};
 use crate::math::Vec3;
 
 /// Phi(h) = 2 pi int_h^inf V_s(r) r dr for a tapered Lennard-Jones law (eV A^2 per atom pair
@@ -331,8 +331,11 @@ pub fn surface_point(wall: &Wall, dofs: &[f64], t: Vec3, theta: [f64; 2]) -> Sur
 
 /// Newton steps allowed for one projection.
 const MAX_PROJECTION_STEPS: usize = 40;
-/// Converged when the parameter step is below this (in spans).
-const PROJECTION_TOL: f64 = 1e-11;
+/// Converged when the next Newton step is below this (in spans): the foot is then known to
+/// about the step (Newton converges quadratically), and that step is not taken, which saves
+/// one surface evaluation per point (the distance is stationary in the foot, so its error is
+/// of the order of the step squared; the direction's, and so the force's, of the step).
+const PROJECTION_TOL: f64 = 1e-10;
 
 /// The foot point on `wall` nearest to `x`, by Newton on |y(theta) - x|^2 / 2 from `guess`
 /// (Gauss-Newton where the Hessian is not positive definite; steps capped at one span; the
@@ -376,11 +379,11 @@ pub fn project(wall: &Wall, dofs: &[f64], t: Vec3, x: &Vec3, guess: [f64; 2]) ->
             next[1] = next[1].clamp(0.0, spans2);
         }
         let step = (next[0] - theta[0]).abs().max((next[1] - theta[1]).abs());
-        theta = next;
-        p = surface_point(wall, dofs, t, theta);
         if step < PROJECTION_TOL {
             break;
         }
+        theta = next;
+        p = surface_point(wall, dofs, t, theta);
     }
     p
 }
@@ -396,13 +399,32 @@ pub struct LocalVdwPair {
     feet: [Vec<[f64; 2]>; 2],
 }
 
-/// One side's contribution at one point: energy, dE/d(node) of the own element (16) and of
-/// the other wall's foot-point nodes.
-struct PointTerm {
+/// One element's share of one side: its energy and dE/d(its 16 nodes), summed over its
+/// quadrature points.
+struct ElementTerm {
     energy: f64,
     own: [Vec3; NODES],
-    foot: SurfacePoint,
-    foot_force: Vec3,
+}
+
+/// One point's pull on the other wall: the foot's nodes, periodic images and basis values,
+/// and the force there (`active` false where the point is beyond the cutoff).
+#[derive(Clone, Copy)]
+struct FootTerm {
+    active: bool,
+    nodes: [usize; NODES],
+    wraps: [i32; NODES],
+    value: [f64; NODES],
+    force: Vec3,
+}
+
+impl FootTerm {
+    const NONE: Self = Self {
+        active: false,
+        nodes: [0; NODES],
+        wraps: [0; NODES],
+        value: [0.0; NODES],
+        force: Vec3::new(0.0, 0.0, 0.0),
+    };
 }
 
 impl LocalVdwPair {
@@ -441,7 +463,8 @@ impl LocalVdwPair {
     }
 
     /// One side: sum over `own`'s points against `other`; returns the energy and, when
-    /// `with_gradient`, the per-point terms.
+    /// `with_gradient`, the per-element terms and the per-point foot terms (written in
+    /// place, in point order, so that no per-point record is collected and moved).
     #[allow(clippy::too_many_arguments)]
     fn side(
         kernel: &CylinderPotential,
@@ -451,75 +474,101 @@ impl LocalVdwPair {
         d_other: &[f64],
         feet: &mut [[f64; 2]],
         with_gradient: bool,
-    ) -> Result<(f64, Vec<Option<PointTerm>>), VdwError> {
+    ) -> Result<(f64, Vec<ElementTerm>, Vec<FootTerm>), VdwError> {
         let rho2 =
             1.0 / (own.density().lattice.area_per_atom() * other.density().lattice.area_per_atom());
         let t_own = own.period(d_own).unwrap_or_else(Vec3::zeros);
         let t_other = other.period(d_other).unwrap_or_else(Vec3::zeros);
         let ppe = own.points_per_element();
         let cut = kernel.flat.law().r_cut;
-        let terms: Vec<Option<PointTerm>> = feet
-            .par_chunks_mut(ppe)
-            .enumerate()
-            .flat_map_iter(|(e, feet)| {
-                let el = &own.elements()[e];
-                let xe: [Vec3; NODES] = std::array::from_fn(|k| {
-                    let i = 3 * el.nodes[k];
-                    Vec3::new(d_own[i], d_own[i + 1], d_own[i + 2]) + t_own * el.wraps[k] as f64
-                });
-                own.element_points(e)
-                    .iter()
-                    .zip(feet.iter_mut())
-                    .map(move |(qp, foot)| {
-                        let mut x = Vec3::zeros();
-                        let mut x1 = Vec3::zeros();
-                        let mut x2 = Vec3::zeros();
-                        for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
-                            x += xk * *v;
-                            x1 += xk * g[0];
-                            x2 += xk * g[1];
-                        }
-                        let cross = x1.cross(&x2);
-                        let j = cross.norm();
-                        let fp = project(other, d_other, t_other, &x, *foot);
-                        *foot = fp.theta;
-                        let d = x - fp.position;
-                        let h = d.norm();
-                        if !(j > 0.0 && j.is_finite() && h.is_finite()) || h >= cut {
-                            return None;
-                        }
-                        let (phi, dphi) = kernel.eval(h);
-                        let c = 0.5 * rho2 * qp.weight;
-                        let energy = c * phi / j;
-                        if !with_gradient {
-                            return Some(PointTerm {
-                                energy,
-                                own: [Vec3::zeros(); NODES],
-                                foot: fp,
-                                foot_force: Vec3::zeros(),
-                            });
-                        }
-                        let n = cross / j;
-                        let u = if h > 0.0 { d / h } else { n };
-                        let fx = u * (c * dphi / j);
-                        let de_dj = -c * phi / (j * j);
-                        let g1 = x2.cross(&n) * de_dj;
-                        let g2 = n.cross(&x1) * de_dj;
-                        let own_grad = std::array::from_fn(|k| {
-                            fx * qp.value[k] + g1 * qp.grad[k][0] + g2 * qp.grad[k][1]
-                        });
-                        Some(PointTerm {
-                            energy,
-                            own: own_grad,
-                            foot: fp,
-                            foot_force: -fx,
-                        })
-                    })
-                    .collect::<Vec<_>>()
-            })
-            .collect();
-        let energy = terms.iter().flatten().map(|t| t.energy).sum();
-        Ok((energy, terms))
+        let mut pulls = vec![FootTerm::NONE; if with_gradient { feet.len() } else { 0 }];
+        let point = |qp: &QuadraturePoint,
+                     xe: &[Vec3; NODES],
+                     foot: &mut [f64; 2],
+                     own_grad: &mut [Vec3; NODES],
+                     pull: Option<&mut FootTerm>|
+         -> f64 {
+            let mut x = Vec3::zeros();
+            let mut x1 = Vec3::zeros();
+            let mut x2 = Vec3::zeros();
+            for ((xk, v), g) in xe.iter().zip(&qp.value).zip(&qp.grad) {
+                x += xk * *v;
+                x1 += xk * g[0];
+                x2 += xk * g[1];
+            }
+            let cross = x1.cross(&x2);
+            let j = cross.norm();
+            let fp = project(other, d_other, t_other, &x, *foot);
+            *foot = fp.theta;
+            let d = x - fp.position;
+            let h = d.norm();
+            if !(j > 0.0 && j.is_finite() && h.is_finite()) || h >= cut {
+                return 0.0;
+            }
+            let (phi, dphi) = kernel.eval(h);
+            let c = 0.5 * rho2 * qp.weight;
+            let energy = c * phi / j;
+            let Some(pull) = pull else {
+                return energy;
+            };
+            let n = cross / j;
+            let u = if h > 0.0 { d / h } else { n };
+            let fx = u * (c * dphi / j);
+            let de_dj = -c * phi / (j * j);
+            let g1 = x2.cross(&n) * de_dj;
+            let g2 = n.cross(&x1) * de_dj;
+            for (k, g) in own_grad.iter_mut().enumerate() {
+                *g += fx * qp.value[k] + g1 * qp.grad[k][0] + g2 * qp.grad[k][1];
+            }
+            *pull = FootTerm {
+                active: true,
+                nodes: fp.nodes,
+                wraps: fp.wraps,
+                value: fp.value,
+                force: -fx,
+            };
+            energy
+        };
+        let element = |e: usize, feet: &mut [[f64; 2]], pulls: Option<&mut [FootTerm]>| {
+            let el = &own.elements()[e];
+            let xe: [Vec3; NODES] = std::array::from_fn(|k| {
+                let i = 3 * el.nodes[k];
+                Vec3::new(d_own[i], d_own[i + 1], d_own[i + 2]) + t_own * el.wraps[k] as f64
+            });
+            let mut term = ElementTerm {
+                energy: 0.0,
+                own: [Vec3::zeros(); NODES],
+            };
+            let qps = own.element_points(e);
+            match pulls {
+                Some(pulls) => {
+                    for ((qp, foot), pull) in qps.iter().zip(feet.iter_mut()).zip(pulls) {
+                        term.energy += point(qp, &xe, foot, &mut term.own, Some(pull));
+                    }
+                }
+                None => {
+                    for (qp, foot) in qps.iter().zip(feet.iter_mut()) {
+                        term.energy += point(qp, &xe, foot, &mut term.own, None);
+                    }
+                }
+            }
+            term
+        };
+        let terms: Vec<ElementTerm> = if with_gradient {
+            feet.par_chunks_mut(ppe)
+                .zip(pulls.par_chunks_mut(ppe))
+                .enumerate()
+                .map(|(e, (feet, pulls))| element(e, feet, Some(pulls)))
+                .collect()
+        } else {
+            feet.par_chunks_mut(ppe)
+                .enumerate()
+                .map(|(e, feet)| element(e, feet, None))
+                .collect()
+        };
+        // Summed in element order: independent of the thread count.
+        let energy = terms.iter().map(|t| t.energy).sum();
+        Ok((energy, terms, pulls))
     }
 
     fn ensure_feet(&mut self, a: &Wall, b: &Wall) {
@@ -541,8 +590,8 @@ impl LocalVdwPair {
         self.ensure_feet(a, b);
         let [fa, fb] = &mut self.feet;
         let [ka, kb] = &*self.kernels;
-        let (ea, _) = Self::side(ka, a, da, b, db, fa, false)?;
-        let (eb, _) = Self::side(kb, b, db, a, da, fb, false)?;
+        let (ea, ..) = Self::side(ka, a, da, b, db, fa, false)?;
+        let (eb, ..) = Self::side(kb, b, db, a, da, fb, false)?;
         Ok(ea + eb)
     }
 
@@ -561,39 +610,28 @@ impl LocalVdwPair {
         self.ensure_feet(a, b);
         let [fa, fb] = &mut self.feet;
         let [ka, kb] = &*self.kernels;
-        let (ea, ta) = Self::side(ka, a, da, b, db, fa, true)?;
-        let (eb, tb) = Self::side(kb, b, db, a, da, fb, true)?;
-        scatter_side(a, ga, b, gb, &ta);
-        scatter_side(b, gb, a, ga, &tb);
+        let (ea, ta, pa) = Self::side(ka, a, da, b, db, fa, true)?;
+        let (eb, tb, pb) = Self::side(kb, b, db, a, da, fb, true)?;
+        scatter_side(a, ga, b, gb, &ta, &pa);
+        scatter_side(b, gb, a, ga, &tb, &pb);
         Ok(ea + eb)
     }
 }
 
-/// Add one side's per-point terms into the gradients of its own wall and of the other.
+/// Add one side's terms into the gradients of its own wall (per element) and of the other
+/// (per point, at its foot).
 fn scatter_side(
     own: &Wall,
     g_own: &mut [f64],
     other: &Wall,
     g_other: &mut [f64],
-    terms: &[Option<PointTerm>],
+    terms: &[ElementTerm],
+    pulls: &[FootTerm],
 ) {
-    let ppe = own.points_per_element();
-    for (e, chunk) in terms.chunks(ppe).enumerate() {
-        let mut local = [Vec3::zeros(); NODES];
-        for t in chunk.iter().flatten() {
-            for (l, g) in local.iter_mut().zip(&t.own) {
-                *l += g;
-            }
-        }
-        own.scatter_add(e, &local, g_own);
+    for (e, t) in terms.iter().enumerate() {
+        own.scatter_add(e, &t.own, g_own);
     }
-    for t in terms.iter().flatten() {
-        other.scatter_point_add(
-            &t.foot.nodes,
-            &t.foot.wraps,
-            &t.foot.value,
-            t.foot_force,
-            g_other,
-        );
+    for t in pulls.iter().filter(|t| t.active) {
+        other.scatter_point_add(&t.nodes, &t.wraps, &t.value, t.force, g_other);
     }
 }
