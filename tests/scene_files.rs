@@ -146,6 +146,11 @@ fn bad_scenes_name_the_file_and_the_field() {
             "\"length_a\": 20.0, \"solver\": {\"memory\": 0}",
             &["`solver.memory`"],
         ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"solver\": {\"preconditioner_stress\": 1.5}",
+            &["`solver.preconditioner_stress`", "between 0"],
+        ),
         ("\"name\": \"tiny\",", "", &["missing field `name`"]),
         (
             "\"name\": \"tiny\"",
