@@ -147,8 +147,11 @@ def test_settings_file_and_scene_variants():
     assert any(not s.enabled for s in cfg.settings)
     mw = json.loads((REPO / "scenes" / "mwcnt10_piece_compression.json").read_text())
     assert mw["walls"] == [[n, n] for n in range(5, 55, 5)] and mw["length_a"] == 60.0
-    assert mw["loading"] == {"kind": "compression", "max_strain": 0.04, "steps": 16}
-    assert rb.lammps_path(cfg, "mwcnt10", quick=False) == (16, 0.04)
+    # The 10-wall piece stays on the straight branch (LAMMPS leaves it at 2 %), the same
+    # path in both models.
+    assert mw["loading"] == {"kind": "compression", "max_strain": 0.0175, "steps": 7}
+    assert rb.lammps_path(cfg, "mwcnt10", quick=False) == (7, 0.0175)
+    assert all(s.seeds == [1] for s in cfg.settings if s.tube == "mwcnt10")
     assert rb.lammps_path(cfg, "dwcnt", quick=False) == (32, 0.08)
 
 
