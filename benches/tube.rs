@@ -55,14 +55,19 @@ fn built(scene: &Scene, path: &Path) -> (Tube, Vec<WallReference>) {
     (tube, refs)
 }
 
-#[divan::bench(args = [false, true])]
-fn energy_gradient_at_rest(b: Bencher, vdw: bool) {
-    let (tube, mut state, x) = relaxed(vdw);
+/// One energy + gradient evaluation of `tube` at `x` per iteration, warm `state`.
+fn bench_evaluation(b: Bencher, tube: &Tube, mut state: TubeState, x: &[f64]) {
     let mut g = vec![0.0; x.len()];
     b.bench_local(|| {
-        tube.energy_gradient(black_box(&x), &mut state, &mut g)
+        tube.energy_gradient(black_box(x), &mut state, &mut g)
             .unwrap()
     });
+}
+
+#[divan::bench(args = [false, true])]
+fn energy_gradient_at_rest(b: Bencher, vdw: bool) {
+    let (tube, state, x) = relaxed(vdw);
+    bench_evaluation(b, &tube, state, &x);
 }
 
 #[divan::bench(args = [false, true])]
@@ -92,12 +97,8 @@ fn energy_gradient_at_rest_by_vdw_model(b: Bencher, model: &str) {
     } else {
         VdwModel::Exact
     };
-    let (tube, mut state, x) = relaxed_with(true, Some(m));
-    let mut g = vec![0.0; x.len()];
-    b.bench_local(|| {
-        tube.energy_gradient(black_box(&x), &mut state, &mut g)
-            .unwrap()
-    });
+    let (tube, state, x) = relaxed_with(true, Some(m));
+    bench_evaluation(b, &tube, state, &x);
 }
 
 /// Assembling and factoring the shell preconditioner (done once per load step), and one
@@ -145,12 +146,8 @@ fn four_walls_as_assembled(b: Bencher) {
         5,
         "the far pair (0, 3) is not assembled"
     );
-    let mut state = tube.state().unwrap();
-    let mut g = vec![0.0; x.len()];
-    b.bench_local(|| {
-        tube.energy_gradient(black_box(&x), &mut state, &mut g)
-            .unwrap()
-    });
+    let state = tube.state().unwrap();
+    bench_evaluation(b, &tube, state, &x);
 }
 
 #[divan::bench]

@@ -153,15 +153,28 @@ impl EnergyDensity {
         eta: [S; 2],
     ) -> Result<Neighbourhood<S>, MetricError> {
         let frame = LocalFrame::new(c, k)?;
+        Ok((self.first_chords(&frame, eta), self.second_chords(&frame)))
+    }
+
+    /// The three bonds of the base atom in `frame`, at the sublattice shift `eta`.
+    fn first_chords<S: DualNum<f64> + Copy>(
+        &self,
+        frame: &LocalFrame<S>,
+        eta: [S; 2],
+    ) -> [GVec3<S>; 3] {
+        std::array::from_fn(|m| frame.map(self.bonds[m], eta))
+    }
+
+    /// The six second-neighbour chords in `frame` (mapped at zero shift: they join atoms of
+    /// one sublattice).
+    fn second_chords<S: DualNum<f64> + Copy>(&self, frame: &LocalFrame<S>) -> [[GVec3<S>; 2]; 3] {
         let zero = [S::zero(); 2];
-        let first = std::array::from_fn(|m| frame.map(self.bonds[m], eta));
-        let second = std::array::from_fn(|m| {
+        std::array::from_fn(|m| {
             [
                 frame.map(self.second[m][0], zero),
                 frame.map(self.second[m][1], zero),
             ]
-        });
-        Ok((first, second))
+        })
     }
 
     /// Site energy per atom (eV) at a given shift.
@@ -247,13 +260,7 @@ impl EnergyDensity {
         let x = [c.xx, c.yy, c.xy, k.xx, k.yy, k.xy];
         let v: [D8; 6] = std::array::from_fn(|i| dual_variable(x[i], i));
         let frame = LocalFrame::new([v[0], v[1], v[2]], [v[3], v[4], v[5]])?;
-        let zero = [D8::from_re(0.0); 2];
-        let second: [[GVec3<D8>; 2]; 3] = std::array::from_fn(|m| {
-            [
-                frame.map(self.second[m][0], zero),
-                frame.map(self.second[m][1], zero),
-            ]
-        });
+        let second = self.second_chords(&frame);
         let second_re = second.map(|pair| pair.map(|p| dual_re(&p)));
         Ok(DualFrame {
             frame,
@@ -270,7 +277,7 @@ impl EnergyDensity {
         eta: Vec2,
     ) -> Result<Option<(f64, [f64; 8])>, MaterialError> {
         let shift = [dual_variable(eta.x, 6), dual_variable(eta.y, 7)];
-        let first: [GVec3<D8>; 3] = std::array::from_fn(|m| f.frame.map(self.bonds[m], shift));
+        let first = self.first_chords(&f.frame, shift);
         let f_re: [GVec3<f64>; 3] = first.map(|p| dual_re(&p));
         let Some(sg) = self.rebo.site_energy_gradient(&f_re, &f.second_re)? else {
             return Ok(None);

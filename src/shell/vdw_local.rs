@@ -539,18 +539,10 @@ impl LocalVdwPair {
                 energy: 0.0,
                 own: [Vec3::zeros(); NODES],
             };
-            let qps = own.element_points(e);
-            match pulls {
-                Some(pulls) => {
-                    for ((qp, foot), pull) in qps.iter().zip(feet.iter_mut()).zip(pulls) {
-                        term.energy += point(qp, &xe, foot, &mut term.own, Some(pull));
-                    }
-                }
-                None => {
-                    for (qp, foot) in qps.iter().zip(feet.iter_mut()) {
-                        term.energy += point(qp, &xe, foot, &mut term.own, None);
-                    }
-                }
+            let mut pulls = pulls;
+            for (q, (qp, foot)) in own.element_points(e).iter().zip(feet).enumerate() {
+                let pull = pulls.as_deref_mut().map(|p| &mut p[q]);
+                term.energy += point(qp, &xe, foot, &mut term.own, pull);
             }
             term
         };
