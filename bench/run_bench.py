@@ -311,7 +311,7 @@ def qc_stats(run: QcRun) -> dict:
         "evaluations_max_per_step": max(ev) if ev else None,
         "iterations_total": (sum(it) + (relax.get("iterations") or 0)) if rows else None,
         "relaxed_length_a": summ.get("relaxed_length_a"),
-        "buckling_strain_cntqc": summ.get("buckling_strain"),
+        "buckling_strain_cntqc": summ.get("buckling_load"),
     }
 
 

@@ -115,7 +115,7 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
     assert_eq!(p["scene"]["name"], "tiny_dwcnt");
     assert_eq!(p["scene_sha256"].as_str().unwrap().len(), 64);
     assert!(p["potential"]["rebo_sha256"].as_str().unwrap().len() == 64);
-    assert!(p["summary"]["initial_stiffness_ev_per_a"].as_f64().unwrap() > 0.0);
+    assert!(p["summary"]["initial_rigidity"].as_f64().unwrap() > 0.0);
     // Snapshots of steps 0 and 2 (every 2nd) and the last one (3), in time order.
     let pvd = std::fs::read_to_string(out.join("morphology.pvd")).unwrap();
     let listed: Vec<&str> = pvd

@@ -28,26 +28,26 @@ fn run(scene: &Scene, path: &Path) -> SceneResult {
 /// (grip stiffness, middle-half stiffness, exact tubes, flat formula), eV/A.
 fn report(label: &str, r: &SceneResult) -> (f64, f64, f64, f64) {
     let s = &r.summary;
-    let k = s.initial_stiffness_ev_per_a.unwrap();
-    let km = s.mid_stiffness_ev_per_a.unwrap();
+    let k = s.initial_rigidity.unwrap();
+    let km = s.mid_rigidity.unwrap();
     println!(
         "{label}: middle-half stiffness {km:.1} eV/A; exact tubes {:+.2} %, flat formula {:+.2} %",
-        100.0 * (km / s.exact_stiffness_ev_per_a - 1.0),
-        100.0 * (km / s.flat_formula_ev_per_a - 1.0)
+        100.0 * (km / s.exact_rigidity - 1.0),
+        100.0 * (km / s.flat_formula_rigidity - 1.0)
     );
     println!(
         "{label}: k = {k:.1} eV/A ({:.0} nN); exact tubes {:.1} ({:+.2} %); 2 pi Y_s t sum R {:.1} ({:.0} nN, {:+.2} %); {} DOFs, {:.2} s per step, {:.1} ms per evaluation",
         k * NN_PER_EV_PER_A,
-        s.exact_stiffness_ev_per_a,
-        100.0 * (k / s.exact_stiffness_ev_per_a - 1.0),
-        s.flat_formula_ev_per_a,
-        s.flat_formula_ev_per_a * NN_PER_EV_PER_A,
-        100.0 * (k / s.flat_formula_ev_per_a - 1.0),
+        s.exact_rigidity,
+        100.0 * (k / s.exact_rigidity - 1.0),
+        s.flat_formula_rigidity,
+        s.flat_formula_rigidity * NN_PER_EV_PER_A,
+        100.0 * (k / s.flat_formula_rigidity - 1.0),
         s.dofs,
         s.seconds_per_step,
         1e3 * s.seconds_per_evaluation,
     );
-    (k, km, s.exact_stiffness_ev_per_a, s.flat_formula_ev_per_a)
+    (k, km, s.exact_rigidity, s.flat_formula_rigidity)
 }
 
 /// The committed scene, stopped at 0.75 % strain (pre-buckling) with three steps.
@@ -68,11 +68,10 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
     // The two grips' reactions balance (translation invariance), up to the residual forces
     // on the free DOFs at the stopping test.
     for rec in r.run.records.iter().filter(|x| x.load > 0.0) {
-        let imbalance = (rec.reaction_ev_per_a - rec.reaction_bottom_ev_per_a).abs()
-            / rec.reaction_ev_per_a.abs();
+        let imbalance = (rec.reaction - rec.reaction_bottom).abs() / rec.reaction.abs();
         println!(
             "strain {:.4}: top {:.4} eV/A, bottom {:.4} eV/A, imbalance {imbalance:.1e}",
-            rec.load, rec.reaction_ev_per_a, rec.reaction_bottom_ev_per_a
+            rec.load, rec.reaction, rec.reaction_bottom
         );
         assert!(rec.converged && imbalance < 5e-10, "{imbalance}");
     }

@@ -118,14 +118,14 @@ fn swcnt_buckling_strain_is_compared_with_lammps() {
     let s = &r.summary;
     let lammps_perturbed = num(&f["perturbed"], "buckling_strain");
     let lammps_perfect = num(&f, "buckling_strain");
-    let mine = s.buckling_strain.expect("the SWCNT scene buckles");
+    let mine = s.buckling_load.expect("the SWCNT scene buckles");
     println!(
         "(5,5) SWCNT: L0 {:.3} A (LAMMPS {:.3}); grip stiffness {:.1} eV/A (LAMMPS {:.1}); \
          buckling strain {mine:.4} vs LAMMPS {lammps_perturbed:.4} (perturbed path; perfect {lammps_perfect:.4}); \
          difference {:+.4}; {:.1} s",
         s.relaxed_length_a,
         num(&f, "relaxed_length_a"),
-        s.initial_stiffness_ev_per_a.unwrap(),
+        s.initial_rigidity.unwrap(),
         num(&f, "stiffness_ev_per_a"),
         mine - lammps_perturbed,
         s.total_seconds,

@@ -24,7 +24,7 @@ fn committed_scenes_load() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "json") {
             let s = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            assert!(!s.strains().is_empty());
+            assert!(!s.loads().is_empty());
             n += 1;
         }
     }
@@ -46,7 +46,7 @@ fn defaults_fill_a_minimal_scene() {
     assert_eq!(v.quadrature, [3, 3]);
     assert_eq!(v.c6_ev_a6, 15.2);
     assert_eq!(s.boundary.clamped_rows, 2);
-    assert_eq!(s.strains(), vec![0.005, 0.01]);
+    assert_eq!(s.loads(), vec![0.005, 0.01]);
     assert!(matches!(
         s.loading,
         LoadingSpec::Compression { steps: 2, .. }
@@ -76,8 +76,42 @@ fn bad_scenes_name_the_file_and_the_field() {
         ),
         (
             "\"kind\": \"compression\"",
-            "\"kind\": \"torsion\"",
-            &["loading", "unknown variant `torsion`", "compression"],
+            "\"kind\": \"shear\"",
+            &[
+                "loading",
+                "unknown variant `shear`",
+                "compression",
+                "torsion",
+                "bending",
+            ],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"torsion\", \"max_strain\": 0.01",
+            &[
+                "loading",
+                "unknown field `max_strain`",
+                "max_twist_rad_per_a",
+            ],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"torsion\", \"max_twist_rad_per_a\": 0.5",
+            &["`loading.max_twist_rad_per_a` = 0.5", "one turn"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"torsion\", \"max_twist_rad_per_a\": -0.001",
+            &["`loading.max_twist_rad_per_a` = -0.001"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"bending\", \"max_curvature_per_a\": 0.2",
+            &[
+                "`loading.max_curvature_per_a` = 0.2",
+                "90 degrees",
+                "outer radius",
+            ],
         ),
         (
             "\"length_a\": 20.0",

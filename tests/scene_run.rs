@@ -22,7 +22,7 @@ fn dwcnt_scene_timing() {
         Progress::Relaxed { report, seconds } => println!("relaxed: {} it, {:.2} s {:?}", report.iterations, seconds, report.termination),
         Progress::Step { record: r, .. } => println!(
             "step {:3} strain {:.4} E {:9.4} (in {:9.4} vdw {:8.4}) F {:8.3} it {:5} ev {:5} {:?} h{} {:.2} s  t={:.1}",
-            r.step, r.load, r.energy.total(), r.energy.intrawall_ev, r.energy.vdw_ev, r.reaction_ev_per_a, r.iterations, r.evaluations, r.termination, r.halvings, r.wall_time_s, t.elapsed().as_secs_f64()
+            r.step, r.load, r.energy.total(), r.energy.intrawall_ev, r.energy.vdw_ev, r.reaction, r.iterations, r.evaluations, r.termination, r.halvings, r.wall_time_s, t.elapsed().as_secs_f64()
         ),
     })
     .unwrap();

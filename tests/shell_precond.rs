@@ -257,7 +257,9 @@ fn stressed_preconditioner_falls_back_where_it_is_indefinite() {
     let (tube, x0) = common::scene_tube(&s);
     // The scene's grips: both ends of every wall held (with a free inner wall its sliding
     // and twist would be held by the regularisation alone, and any stress would tip them).
-    let grips = cntqc::shell::loading::Compression::new(&tube, &x0, 2).unwrap();
+    let grips =
+        cntqc::shell::loads::Load::new(cntqc::shell::loads::LoadKind::Compression, &tube, &x0, 2)
+            .unwrap();
     let fixed = grips.fixed().to_vec();
     let squeeze = |f: f64| -> Vec<f64> {
         let mut x = x0.clone();

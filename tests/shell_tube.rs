@@ -7,7 +7,8 @@ mod common;
 use cntqc::lattice::Chirality;
 use cntqc::material::tube::relax_tube;
 use cntqc::potential::Rebo;
-use cntqc::shell::loading::{compress, relax_free, Compression, StepOptions};
+use cntqc::shell::loading::{relax_free, step_load, StepOptions};
+use cntqc::shell::loads::{Load, LoadKind};
 use cntqc::shell::{
     AxialEnds, LennardJones, RelaxOptions, Termination, Tube, VdwModel, VdwSettings, Wall,
     WallPairs,
@@ -161,7 +162,7 @@ fn a_relaxed_periodic_dwcnt_has_zero_gradient_and_keeps_its_gap() {
 fn clamps_hold_the_end_rows_and_the_predictor_moves_the_grip_rigidly() {
     let tube = dwcnt(AxialEnds::Open, 20.0, 6, WallPairs::Adjacent);
     let x = start(&tube);
-    let clamp = Compression::new(&tube, &x, 2).unwrap();
+    let clamp = Load::new(LoadKind::Compression, &tube, &x, 2).unwrap();
     let fixed = clamp.fixed().iter().filter(|&&f| f).count();
     // 2 rows at each end, 8 + 12 columns, 3 coordinates.
     assert_eq!(fixed, 2 * 2 * (8 + 12) * 3);
@@ -174,8 +175,8 @@ fn clamps_hold_the_end_rows_and_the_predictor_moves_the_grip_rigidly() {
     assert!((dz + 0.01 * clamp.length_a()).abs() < 1e-12);
     assert!((dz - dz2).abs() < 1e-12, "the grip translates rigidly");
     assert_eq!(y[tube.dof_index(1, 3, 1, 2)], x[tube.dof_index(1, 3, 1, 2)]);
-    assert!(Compression::new(&tube, &x, 0).is_err());
-    assert!(Compression::new(&tube, &x, 5).is_err());
+    assert!(Load::new(LoadKind::Compression, &tube, &x, 0).is_err());
+    assert!(Load::new(LoadKind::Compression, &tube, &x, 5).is_err());
 }
 
 #[test]
@@ -194,7 +195,17 @@ fn compression_steps_converge_and_the_reaction_is_the_energy_slope() {
     };
     relax_free(&tube, &mut state, &mut x, &opts.relax).unwrap();
     let strains = [0.002, 0.004, 0.006];
-    let run = compress(&tube, state, x, 2, &strains, &opts, &mut |_, _| {}).unwrap();
+    let run = step_load(
+        &tube,
+        state,
+        x,
+        LoadKind::Compression,
+        2,
+        &strains,
+        &opts,
+        &mut |_, _| {},
+    )
+    .unwrap();
     assert!(run.stopped.is_none(), "{:?}", run.stopped);
     let r = &run.records;
     assert_eq!(r.len(), 4);
@@ -202,13 +213,12 @@ fn compression_steps_converge_and_the_reaction_is_the_energy_slope() {
     for s in r.windows(2) {
         // dE/dDelta from the energies against the trapezoid of the reactions.
         let de = s[1].energy.total() - s[0].energy.total();
-        let work =
-            0.5 * (s[0].reaction_ev_per_a + s[1].reaction_ev_per_a) * (s[1].load - s[0].load) * l0;
+        let work = 0.5 * (s[0].reaction + s[1].reaction) * (s[1].load - s[0].load) * l0;
         println!(
             "strain {:.3}: E {:.6} eV, F {:.5} eV/A, work {:.6} vs dE {:.6}",
             s[1].load,
             s[1].energy.total(),
-            s[1].reaction_ev_per_a,
+            s[1].reaction,
             work,
             de
         );
@@ -217,10 +227,10 @@ fn compression_steps_converge_and_the_reaction_is_the_energy_slope() {
     }
     // The reaction grows with the strain (REBO-II stiffens in compression, see
     // periodic_walls_under_axial_strain_match_the_exact_tube).
-    assert!(r[1].reaction_ev_per_a > 0.0);
-    assert!(r[3].reaction_ev_per_a > r[2].reaction_ev_per_a);
+    assert!(r[1].reaction > 0.0);
+    assert!(r[3].reaction > r[2].reaction);
     // Rest state: the free relaxation left no axial force on the grips.
-    assert!(r[0].reaction_ev_per_a.abs() < 1e-3 * r[1].reaction_ev_per_a);
+    assert!(r[0].reaction.abs() < 1e-3 * r[1].reaction);
 }
 
 /// Uniform axial compression of periodic single walls against the exact homogeneous tube at

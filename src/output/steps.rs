@@ -1,8 +1,11 @@
 //! The load-step table of a run (`steps.csv`, `steps.parquet`): one row per recorded
 //! equilibrium. Units are in the column names (eV, eV/A, s) except `load` (the scene's load
-//! measure: axial strain for compression) and `reaction` (the axial force on the moving
-//! grip, eV/A, positive in compression), whose names the issue fixes; `reaction_nn` repeats
-//! it in nN, the only conversion, made here at export.
+//! parameter: axial strain, twist per length in rad/A or curvature in 1/A), `load_mid` (the
+//! same on the middle half) and `reaction` (the generalised force: axial force on the moving
+//! grip in eV/A, positive in compression; torque or bending moment in eV/rad), whose names
+//! stay the same for every load ([`crate::shell::loads`]); the next column repeats the
+//! reaction in the paper's units (`reaction_nn`, or `torque_nn_nm` / `moment_nn_nm`), the
+//! only conversion, made here at export.
 
 use std::path::Path;
 
@@ -10,10 +13,16 @@ use polars::prelude::*;
 
 use super::OutputError;
 use crate::shell::loading::StepRecord;
-use crate::units::NN_PER_EV_PER_A;
+use crate::shell::loads::LoadKind;
+use crate::units::{NN_NM_PER_EV, NN_PER_EV_PER_A};
 
 /// The records as a DataFrame (energies relative to the relaxed unloaded state).
-pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
+pub fn frame(kind: LoadKind, records: &[StepRecord]) -> Result<DataFrame, OutputError> {
+    let (si_name, si_factor) = match kind {
+        LoadKind::Compression => ("reaction_nn", NN_PER_EV_PER_A),
+        LoadKind::Torsion => ("torque_nn_nm", NN_NM_PER_EV),
+        LoadKind::Bending => ("moment_nn_nm", NN_NM_PER_EV),
+    };
     let col_f = |name: &str, f: &dyn Fn(&StepRecord) -> f64| {
         Column::new(name.into(), records.iter().map(f).collect::<Vec<f64>>())
     };
@@ -30,10 +39,10 @@ pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
             col_f("energy_intrawall_ev", &|r| r.energy.intrawall_ev),
             col_f("energy_vdw_ev", &|r| r.energy.vdw_ev),
             col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
-            col_f("reaction", &|r| r.reaction_ev_per_a),
-            col_f("reaction_nn", &|r| r.reaction_ev_per_a * NN_PER_EV_PER_A),
-            col_f("reaction_bottom", &|r| r.reaction_bottom_ev_per_a),
-            col_f("strain_mid", &|r| r.mid_strain),
+            col_f("reaction", &|r| r.reaction),
+            col_f(si_name, &|r| r.reaction * si_factor),
+            col_f("reaction_bottom", &|r| r.reaction_bottom),
+            col_f("load_mid", &|r| r.mid_load),
             col_u("iterations", &|r| r.iterations),
             col_u("evaluations", &|r| r.evaluations as u64),
             col_u("restarts", &|r| r.restarts as u64),
@@ -60,8 +69,8 @@ pub fn frame(records: &[StepRecord]) -> Result<DataFrame, OutputError> {
 }
 
 /// Write `steps.csv` and `steps.parquet` into `dir`.
-pub fn write(dir: &Path, records: &[StepRecord]) -> Result<(), OutputError> {
-    let mut df = frame(records)?;
+pub fn write(dir: &Path, kind: LoadKind, records: &[StepRecord]) -> Result<(), OutputError> {
+    let mut df = frame(kind, records)?;
     let open = |name: &str| {
         let path = dir.join(name);
         std::fs::File::create(&path).map_err(|cause| OutputError::Write { path, cause })

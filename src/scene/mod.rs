@@ -22,6 +22,7 @@
 //! with r_0 = d and k_r the plain curvature of the pulling energy at zero separation, and
 //! anything else a path to a bridge_params.json (relative to the scene file).
 
+pub mod fits;
 pub mod run;
 
 use std::path::{Path, PathBuf};
@@ -34,6 +35,7 @@ use crate::material::energy_density::SHELL_SHIFT_TOL;
 use crate::material::EnergyDensity;
 use crate::potential::{Cutoff, Rebo};
 use crate::shell::loading::{Imperfection, ImperfectionShape};
+use crate::shell::loads::LoadKind;
 use crate::shell::vdw::{
     LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
 };
@@ -242,12 +244,49 @@ impl Default for BoundarySpec {
     }
 }
 
-/// The load path.
+/// The load path ([`crate::shell::loads`]): `steps` equal steps of the load parameter up to
+/// its maximum.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LoadingSpec {
-    /// Axial compression to `max_strain` in `steps` equal strain steps.
+    /// Axial compression to the strain `max_strain` (Delta / L0).
     Compression { max_strain: f64, steps: usize },
+    /// Torsion: the top grip turned about the axis, to the twist per length
+    /// `max_twist_rad_per_a` (rad/A; the paper's 0.03 nm^-1 is 0.003 rad/A).
+    Torsion {
+        max_twist_rad_per_a: f64,
+        steps: usize,
+    },
+    /// Pure bending by end rotations: both grips turned about e_y and carried along the arc
+    /// of the axis, to the curvature `max_curvature_per_a` (1/A).
+    Bending {
+        max_curvature_per_a: f64,
+        steps: usize,
+    },
+}
+
+impl LoadingSpec {
+    pub fn kind(&self) -> LoadKind {
+        match self {
+            Self::Compression { .. } => LoadKind::Compression,
+            Self::Torsion { .. } => LoadKind::Torsion,
+            Self::Bending { .. } => LoadKind::Bending,
+        }
+    }
+    /// The largest load and the number of steps.
+    fn path(&self) -> (f64, usize) {
+        match *self {
+            Self::Compression { max_strain, steps } => (max_strain, steps),
+            Self::Torsion {
+                max_twist_rad_per_a,
+                steps,
+            } => (max_twist_rad_per_a, steps),
+            Self::Bending {
+                max_curvature_per_a,
+                steps,
+            } => (max_curvature_per_a, steps),
+        }
+    }
 }
 
 fn default_shape() -> ImperfectionShape {
@@ -656,8 +695,9 @@ impl Scene {
                 );
             }
         }
+        let (_, steps) = self.loading.path();
         match &self.loading {
-            LoadingSpec::Compression { max_strain, steps } => {
+            LoadingSpec::Compression { max_strain, .. } => {
                 if !(max_strain.is_finite() && *max_strain > 0.0 && *max_strain < 0.5) {
                     return bad(
                         "loading.max_strain",
@@ -665,15 +705,60 @@ impl Scene {
                         "compressive strain must lie in (0, 0.5)",
                     );
                 }
-                if *steps == 0 || *steps > 100_000 {
+            }
+            LoadingSpec::Torsion {
+                max_twist_rad_per_a,
+                ..
+            } => {
+                // At most one full turn of the top grip.
+                let limit = 2.0 * std::f64::consts::PI / self.length_a;
+                if !(max_twist_rad_per_a.is_finite()
+                    && *max_twist_rad_per_a > 0.0
+                    && *max_twist_rad_per_a <= limit)
+                {
                     return bad(
-                        "loading.steps",
-                        steps.to_string(),
-                        "between 1 and 100000 load steps",
+                        "loading.max_twist_rad_per_a",
+                        max_twist_rad_per_a.to_string(),
+                        &format!("twist per length (rad/A) must lie in (0, 2 pi / length_a = {limit:.3e}], at most one turn of the end"),
+                    );
+                }
+            }
+            LoadingSpec::Bending {
+                max_curvature_per_a,
+                ..
+            } => {
+                // End rotations of at most +-90 degrees, and the centre of curvature outside
+                // the tube (the bending map needs 1 - kappa x > 0).
+                let outer = self
+                    .walls
+                    .iter()
+                    .map(|&[n, m]| {
+                        // Nominal radius: a bound check, before the potential is read.
+                        ReferenceLattice::new(1.42, Chirality::new(n, m)).circumference()
+                            / (2.0 * std::f64::consts::PI)
+                    })
+                    .fold(0.0, f64::max);
+                let limit = (std::f64::consts::PI / self.length_a).min(0.5 / outer);
+                if !(max_curvature_per_a.is_finite()
+                    && *max_curvature_per_a > 0.0
+                    && *max_curvature_per_a <= limit)
+                {
+                    return bad(
+                        "loading.max_curvature_per_a",
+                        max_curvature_per_a.to_string(),
+                        &format!("curvature (1/A) must lie in (0, {limit:.3e}]: end rotations of at most 90 degrees (pi / length_a) and a bend radius of at least twice the outer radius"),
                     );
                 }
             }
         }
+        if steps == 0 || steps > 100_000 {
+            return bad(
+                "loading.steps",
+                steps.to_string(),
+                "between 1 and 100000 load steps",
+            );
+        }
+
         if self.boundary.clamped_rows == 0 {
             return bad(
                 "boundary.clamped_rows",
@@ -826,13 +911,12 @@ impl Scene {
         })
     }
 
-    /// The target strains of the load path.
-    pub fn strains(&self) -> Vec<f64> {
-        match self.loading {
-            LoadingSpec::Compression { max_strain, steps } => (1..=steps)
-                .map(|i| max_strain * i as f64 / steps as f64)
-                .collect(),
-        }
+    /// The target loads of the load path (strain, twist per length or curvature).
+    pub fn loads(&self) -> Vec<f64> {
+        let (max_load, steps) = self.loading.path();
+        (1..=steps)
+            .map(|i| max_load * i as f64 / steps as f64)
+            .collect()
     }
 
     /// Columns around and axial spans of wall `i` for a sheet of bond length `a0`.

@@ -1,17 +1,22 @@
 //! Running a scene: build the tube, relax it with free ends, seed the imperfection, step the
-//! load, and summarise (pre-buckling stiffness, buckling strain, timings). No output files
-//! here: [`crate::output`] writes them from the returned [`SceneResult`].
+//! load, and summarise (rigidities against the exact tubes, critical load, timings). No
+//! output files here: [`crate::output`] writes them from the returned [`SceneResult`].
 
 use std::path::Path;
 use std::time::Instant;
 
-use super::{LoadingSpec, Scene, SceneError};
+use super::fits::{first_drop, initial_rigidity, two_segments, TwoSegments};
+use super::{Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::sheet::{relaxed_bond_length, Sheet};
 use crate::material::tube::{axially_stretched_tube, relax_tube, RelaxedTube};
+use crate::material::EnergyDensity;
 use crate::material::MaterialError;
+use crate::math::{Sym2, Vec2};
 use crate::potential::Rebo;
-use crate::shell::loading::{compress, relax_free, CompressionRun, LoadError, StepRecord};
+use crate::shell::loading::{relax_free, step_load, LoadError, LoadRun, StepRecord};
+use crate::shell::loads::LoadKind;
+use crate::shell::precond::BENDING_RIGIDITY_EV;
 use crate::shell::{RelaxReport, Tube};
 use crate::units::N_PER_M_PER_EV_PER_A2;
 
@@ -64,23 +69,64 @@ pub struct WallReference {
     pub stiffness_ev_per_a: f64,
     /// 2 pi R Y_s t with the flat-sheet Y_s t (eV/A).
     pub flat_formula_ev_per_a: f64,
+    /// Torsional rigidity GJ of the exact tube, d^2(E/L)/d(twist per length)^2 at fixed
+    /// length (eV A; [`exact_tube_torsion`]).
+    pub torsional_rigidity_ev_a: f64,
+    /// 2 pi G_s t R^3, G_s t = Y_s t / (2 (1 + nu)) of the flat sheet (eV A).
+    pub torsion_flat_formula_ev_a: f64,
+    /// Bending rigidity EI of the wall as a thin ring: the exact tube's axial stiffness
+    /// times R^2 / 2, plus pi R D for the wall's own bending (D the flat sheet's) (eV A).
+    pub bending_rigidity_ev_a: f64,
+    /// pi Y_s t R^3 of the flat sheet (eV A).
+    pub bending_flat_formula_ev_a: f64,
 }
 
-/// Measured summary of a compression run.
+impl WallReference {
+    /// The exact-tube rigidity of this wall for a load of kind `kind`, and the flat-sheet
+    /// formula's (PHYSICS.md section 7).
+    pub fn rigidity(&self, kind: LoadKind) -> (f64, f64) {
+        match kind {
+            LoadKind::Compression => (self.stiffness_ev_per_a, self.flat_formula_ev_per_a),
+            LoadKind::Torsion => (self.torsional_rigidity_ev_a, self.torsion_flat_formula_ev_a),
+            LoadKind::Bending => (self.bending_rigidity_ev_a, self.bending_flat_formula_ev_a),
+        }
+    }
+}
+
+/// Units of a summary's load, reaction and rigidity fields.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SummaryUnits {
+    pub load: &'static str,
+    pub reaction: &'static str,
+    pub rigidity: &'static str,
+}
+
+/// Measured summary of a load-stepping run. Loads, reactions and rigidities are in the
+/// units of the load kind ([`crate::shell::loads`], `units`): strain, eV/A and eV/A for
+/// compression; rad/A, eV/rad and eV A for torsion; 1/A, eV/rad and eV A for bending.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
-    /// dF/d(strain) at zero strain from a quadratic fit of the reaction over strains <= 1 %
-    /// (eV/A); `None` with fewer than two such steps.
-    pub initial_stiffness_ev_per_a: Option<f64>,
-    /// The same with the strain of the middle half ([`StepRecord::mid_strain`]): the
-    /// stiffness of the tube itself, without the end zones.
-    pub mid_stiffness_ev_per_a: Option<f64>,
-    /// Sum over the walls of the exact tube stiffness (eV/A).
-    pub exact_stiffness_ev_per_a: f64,
-    /// 2 pi Y_s t sum R_i (PHYSICS.md section 7) (eV/A).
-    pub flat_formula_ev_per_a: f64,
-    /// Strain of the last state before the first drop of the reaction by more than 5 %.
-    pub buckling_strain: Option<f64>,
+    pub load_kind: LoadKind,
+    pub units: SummaryUnits,
+    /// dF/dlambda at zero load from a quadratic fit of the reaction over the loads up to
+    /// [`initial_window`]; `None` without such steps.
+    pub initial_rigidity: Option<f64>,
+    /// The same against the middle-half load ([`StepRecord::mid_load`]): the rigidity of
+    /// the tube itself, without the end zones.
+    pub mid_rigidity: Option<f64>,
+    /// Sum over the walls of the exact-tube rigidities ([`WallReference::rigidity`]).
+    pub exact_rigidity: f64,
+    /// The flat-sheet formula summed over the walls (PHYSICS.md section 7).
+    pub flat_formula_rigidity: f64,
+    /// Load of the last state before the first drop of the reaction by more than 5 %.
+    pub buckling_load: Option<f64>,
+    /// Pre- and post-buckling rigidities and the critical load from the continuous
+    /// two-segment fit of the reaction ([`two_segments`], at least 10 % softening).
+    pub rigidity_pre: Option<f64>,
+    pub rigidity_post: Option<f64>,
+    pub critical_load: Option<f64>,
+    pub critical_reaction: Option<f64>,
+    pub two_segment_fit: Option<TwoSegments>,
     pub young_2d_n_per_m: f64,
     pub walls: Vec<WallReference>,
     pub relaxed_mean_radii_a: Vec<f64>,
@@ -102,7 +148,7 @@ pub struct SceneResult {
     pub a0: f64,
     pub relax: RelaxReport,
     pub relaxed_dofs: Vec<f64>,
-    pub run: CompressionRun,
+    pub run: LoadRun,
     pub summary: Summary,
 }
 
@@ -112,21 +158,28 @@ pub fn wall_references(
     a0: f64,
     walls: &[[u32; 2]],
 ) -> Result<(f64, Vec<WallReference>), MaterialError> {
-    let yt = Sheet::with_bond_length(rebo.clone(), a0)
-        .moduli(true)?
-        .young_2d_n_per_m;
+    let moduli = Sheet::with_bond_length(rebo.clone(), a0).moduli(true)?;
+    let yt = moduli.young_2d_n_per_m;
     let yt_ev = yt / N_PER_M_PER_EV_PER_A2;
+    let pi = std::f64::consts::PI;
+    let gt_ev = yt_ev / (2.0 * (1.0 + moduli.poisson));
     let refs = walls
         .iter()
         .map(|&[n, m]| {
             let chir = Chirality::new(n, m);
             let t = relax_tube(rebo, a0, chir)?;
+            let stiffness = exact_tube_stiffness(rebo, a0, chir, &t, EXACT_STIFFNESS_STEP)?;
+            let r = t.radius_a;
             Ok(WallReference {
                 chirality: [n, m],
-                radius_a: t.radius_a,
+                radius_a: r,
                 axial_stretch: t.axial_stretch,
-                stiffness_ev_per_a: exact_tube_stiffness(rebo, a0, chir, &t, EXACT_STIFFNESS_STEP)?,
-                flat_formula_ev_per_a: 2.0 * std::f64::consts::PI * yt_ev * t.radius_a,
+                stiffness_ev_per_a: stiffness,
+                flat_formula_ev_per_a: 2.0 * pi * yt_ev * r,
+                torsional_rigidity_ev_a: exact_tube_torsion(rebo, a0, chir, &t, EXACT_SHEAR_STEP)?,
+                torsion_flat_formula_ev_a: 2.0 * pi * gt_ev * r.powi(3),
+                bending_rigidity_ev_a: stiffness * r * r / 2.0 + pi * r * BENDING_RIGIDITY_EV,
+                bending_flat_formula_ev_a: pi * yt_ev * r.powi(3),
             })
         })
         .collect::<Result<Vec<_>, MaterialError>>()?;
@@ -161,35 +214,45 @@ pub fn exact_tube_stiffness(
     Ok(d2 * atoms_per_a)
 }
 
-/// dF/d(strain) at 0 by least squares F = k e + b e^2 over the states with
-/// 0 < load <= e_max, the strain e taken from `strain` (the load, or the mid-section strain).
-pub fn initial_stiffness(
-    records: &[StepRecord],
-    e_max: f64,
-    strain: fn(&StepRecord) -> f64,
-) -> Option<f64> {
-    let pts: Vec<(f64, f64)> = records
-        .iter()
-        .filter(|r| {
-            r.load > 0.0 && r.load <= e_max * (1.0 + 1e-12) && r.converged && strain(r).is_finite()
-        })
-        .map(|r| (strain(r), r.reaction_ev_per_a))
-        .collect();
-    match pts.len() {
-        0 => None,
-        1 => Some(pts[0].1 / pts[0].0),
-        _ => {
-            let (mut s22, mut s23, mut s33, mut s2f, mut s3f) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for (e, f) in pts {
-                s22 += e * e;
-                s23 += e * e * e;
-                s33 += e * e * e * e;
-                s2f += e * f;
-                s3f += e * e * f;
-            }
-            let det = s22 * s33 - s23 * s23;
-            Some((s2f * s33 - s3f * s23) / det)
-        }
+/// Shear-strain step R h of the central difference in [`exact_tube_torsion`]. REBO-II's
+/// angle spline is only C2 at 120 degrees, so the second difference carries an O(h) term:
+/// on the (40,40) tube it moves by 1.7e-3 from R h = 1e-4 to 1e-3, and by less than 2e-4
+/// from 1e-4 to 5e-5 (`tests/loads.rs`).
+pub const EXACT_SHEAR_STEP: f64 = 1e-4;
+
+pub fn exact_tube_torsion(
+    rebo: &Rebo,
+    a0: f64,
+    chir: Chirality,
+    t: &RelaxedTube,
+    shear_step: f64,
+) -> Result<f64, MaterialError> {
+    let lattice = ReferenceLattice::new(a0, chir);
+    let ed = EnergyDensity::new(rebo.clone(), lattice.clone());
+    let (l1, l2, r) = (t.circumferential_stretch, t.axial_stretch, t.radius_a);
+    let h = shear_step / r;
+    let mut eta = Vec2::new(t.inner_shift_a[0], t.inner_shift_a[1]);
+    // Energy per deformed length: W per reference area times |C_h| / l2.
+    let mut e = |tau: f64| -> Result<f64, MaterialError> {
+        let c = Sym2::new(
+            l1 * l1,
+            l2 * l2 * (1.0 + r * r * tau * tau),
+            l1 * l2 * r * tau,
+        );
+        let k = Sym2::new(l1 * l1 / r, r * l2 * l2 * tau * tau, l1 * l2 * tau);
+        Ok(ed.evaluate(c, k, &mut eta)?.w * lattice.circumference() / l2)
+    };
+    let e0 = e(0.0)?;
+    Ok((e(h)? + e(-h)? - 2.0 * e0) / (h * h))
+}
+
+/// The loads up to which [`Summary::initial_rigidity`] fits the reaction: 1 % strain in
+/// compression (as the atomistic references); in torsion and bending the pre-buckling
+/// branch, up to the critical load of the two-segment fit (the whole path without one).
+pub fn initial_window(kind: LoadKind, max_load: f64, fit: Option<&TwoSegments>) -> f64 {
+    match kind {
+        LoadKind::Compression => 0.01,
+        LoadKind::Torsion | LoadKind::Bending => fit.map_or(max_load, |f| f.critical_load),
     }
 }
 
@@ -203,17 +266,9 @@ pub fn reference_cylinders(tube: &Tube, walls: &[WallReference]) -> Vec<f64> {
     tube.cylinders(&radii, stretch)
 }
 
-/// Strain of the last state before the reaction first drops by more than 5 % (converged
-/// states only).
-pub fn buckling_strain(records: &[StepRecord]) -> Option<f64> {
-    let converged: Vec<&StepRecord> = records.iter().filter(|r| r.converged).collect();
-    converged
-        .windows(2)
-        .find(|w| {
-            w[0].reaction_ev_per_a > 0.0 && w[1].reaction_ev_per_a < 0.95 * w[0].reaction_ev_per_a
-        })
-        .map(|w| w[0].load)
-}
+/// Softening that [`two_segments`] must find for a critical load to be reported: the
+/// post-buckling rigidity at most 90 % of the pre-buckling one.
+pub const MIN_SOFTENING: f64 = 0.1;
 
 /// Run `scene` (read from `path`, named in errors) with the potential `rebo`.
 pub fn run_scene(
@@ -258,38 +313,51 @@ pub fn run_scene(
     let vdw_pairs = state.list_pairs();
     let relaxed_dofs = dofs.clone();
 
-    let strains = scene.strains();
-    let targets = strains.len();
-    let run = match &scene.loading {
-        LoadingSpec::Compression { .. } => compress(
-            &tube,
-            state,
-            dofs,
-            scene.boundary.clamped_rows,
-            &strains,
-            &scene.step_options(),
-            &mut |record, dofs| {
-                observe(Progress::Step {
-                    record,
-                    dofs,
-                    targets,
-                })
-            },
-        )
-        .map_err(RunError::Load)?,
-    };
+    let loads = scene.loads();
+    let targets = loads.len();
+    let kind = scene.loading.kind();
+    let run = step_load(
+        &tube,
+        state,
+        dofs,
+        kind,
+        scene.boundary.clamped_rows,
+        &loads,
+        &scene.step_options(),
+        &mut |record, dofs| {
+            observe(Progress::Step {
+                record,
+                dofs,
+                targets,
+            })
+        },
+    )
+    .map_err(RunError::Load)?;
     let steps = &run.records[1..];
     let seconds_per_step = if steps.is_empty() {
         0.0
     } else {
         steps.iter().map(|r| r.wall_time_s).sum::<f64>() / steps.len() as f64
     };
+    let fit = two_segments(&run.records, MIN_SOFTENING);
+    let window = initial_window(kind, loads.last().copied().unwrap_or(0.0), fit.as_ref());
     let summary = Summary {
-        initial_stiffness_ev_per_a: initial_stiffness(&run.records, 0.01, |r| r.load),
-        mid_stiffness_ev_per_a: initial_stiffness(&run.records, 0.01, |r| r.mid_strain),
-        exact_stiffness_ev_per_a: walls.iter().map(|w| w.stiffness_ev_per_a).sum(),
-        flat_formula_ev_per_a: walls.iter().map(|w| w.flat_formula_ev_per_a).sum(),
-        buckling_strain: buckling_strain(&run.records),
+        load_kind: kind,
+        units: SummaryUnits {
+            load: kind.load_label(),
+            reaction: kind.reaction_unit(),
+            rigidity: kind.rigidity_unit(),
+        },
+        initial_rigidity: initial_rigidity(&run.records, window, |r| r.load),
+        mid_rigidity: initial_rigidity(&run.records, window, |r| r.mid_load),
+        exact_rigidity: walls.iter().map(|w| w.rigidity(kind).0).sum(),
+        flat_formula_rigidity: walls.iter().map(|w| w.rigidity(kind).1).sum(),
+        buckling_load: first_drop(&run.records),
+        rigidity_pre: fit.map(|f| f.rigidity_pre),
+        rigidity_post: fit.map(|f| f.rigidity_post),
+        critical_load: fit.map(|f| f.critical_load),
+        critical_reaction: fit.map(|f| f.critical_reaction),
+        two_segment_fit: fit,
         young_2d_n_per_m: yt,
         walls,
         relaxed_mean_radii_a,
@@ -311,57 +379,4 @@ pub fn run_scene(
         run,
         summary,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::shell::{EnergyParts, Termination};
-
-    fn record(load: f64, reaction: f64, converged: bool) -> StepRecord {
-        StepRecord {
-            step: 0,
-            target_step: 0,
-            load,
-            energy: EnergyParts::default(),
-            reaction_ev_per_a: reaction,
-            reaction_bottom_ev_per_a: reaction,
-            mid_strain: load,
-            iterations: 0,
-            evaluations: 0,
-            restarts: 0,
-            converged,
-            termination: if converged {
-                Termination::Converged
-            } else {
-                Termination::MaxIterations
-            },
-            gradient_rms_ev_per_a: 0.0,
-            halvings: 0,
-            wall_time_s: 0.0,
-            preconditioner_s: 0.0,
-            bridges_alive: 0.0,
-            resolves: 0,
-        }
-    }
-
-    #[test]
-    fn buckling_strain_ignores_unconverged_states() {
-        // A failed run's unconverged last record with a low reaction is no buckling.
-        let failed = [
-            record(0.0, 0.0, true),
-            record(0.01, 10.0, true),
-            record(0.02, 20.0, true),
-            record(0.03, 5.0, false),
-        ];
-        assert_eq!(buckling_strain(&failed), None);
-        // An unconverged state between two converged ones is skipped, not compared.
-        let skipped = [
-            record(0.01, 10.0, true),
-            record(0.02, 1.0, false),
-            record(0.03, 30.0, true),
-            record(0.04, 12.0, true),
-        ];
-        assert_eq!(buckling_strain(&skipped), Some(0.03));
-    }
 }

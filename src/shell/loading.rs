@@ -1,31 +1,26 @@
-//! Load stepping: axial compression of an open tube by its clamped end rows.
+//! Load stepping: one stepper for every load of [`super::loads`] (compression, torsion,
+//! bending), which says which DOFs are held and how the grips move.
 //!
-//! Boundary conditions act on the end rows of the discretisation (PHYSICS.md section 4):
-//! the first and last `rows` control rows of every wall are held (all three coordinates; two
-//! rows fix position and slope, i.e. a clamped edge). The bottom rows stay where the
-//! free-ended relaxation left them; the top rows of all walls move together along -z by
-//! Delta = strain L0, L0 the relaxed grip-to-grip extent (lowest bottom edge row to highest
-//! top edge row over the walls, as the atomistic reference's max z - min z; a rigid grip).
-//!
-//! Each step starts from the previous equilibrium mapped affinely to the new length (a
-//! predictor that leaves only the non-affine part to the minimiser) and is minimised by
-//! [`minimize`]. A step that does not converge is retried from the last equilibrium with half
-//! the strain increment (kept until the scene step's target is reached), down to
-//! 1 / 2^max_halvings of the scene step; a failure at that size stops the run.
+//! Each step starts from the previous equilibrium mapped affinely to the new load
+//! ([`Load::predict`], a predictor that leaves only the non-affine part to the minimiser) and
+//! is minimised by [`minimize`]. A step that does not converge is retried from the last
+//! equilibrium with half the load increment (kept until the scene step's target is
+//! reached), down to 1 / 2^max_halvings of the scene step; a failure at that size stops the
+//! run.
 //!
 //! After a converged minimisation the terms whose state changes between solves are updated
 //! (bridges longer than r_cut break, irreversibly) and the step is re-solved from that
 //! equilibrium until nothing changes ([`solve_with_updates`]).
 //!
-//! Reported per step: the energy split (relative to the relaxed unloaded state), the axial
-//! reaction F = -sum over the top clamped rows of dE/dz (eV/A, positive in compression,
-//! = dE/dDelta), iterations, evaluations and the termination reason.
+//! Reported per step: the energy split (relative to the relaxed unloaded state), the
+//! generalised force on the grips ([`Load::reaction`]: axial force in eV/A, torque or moment
+//! in eV/rad), iterations, evaluations and the termination reason.
 
 use std::time::Instant;
 
+use super::loads::{GripError, Load, LoadKind};
 use super::relax::{minimize, RelaxOptions, RelaxReport, Termination};
 use super::tube::{EnergyParts, Tube, TubeError, TubeObjective, TubeState};
-use super::wall::AxialEnds;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
@@ -33,23 +28,15 @@ pub enum LoadError {
     Tube(#[from] TubeError),
     #[error(transparent)]
     Relax(#[from] super::relax::RelaxError),
-    #[error("compression needs open walls (axial ends \"Open\"); this tube is periodic")]
-    NotOpen,
-    #[error("clamping {rows} rows at each end leaves no free row on wall {wall} ({total} rows); use fewer clamped rows or more axial spans")]
-    TooFewRows {
-        wall: usize,
-        rows: usize,
-        total: usize,
-    },
-    #[error("clamped rows must be at least 1")]
-    NoClamp,
+    #[error(transparent)]
+    Grip(#[from] GripError),
 }
 
 /// Options of a load-stepping run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepOptions {
     pub relax: RelaxOptions,
-    /// Halvings of the strain increment allowed for one scene step.
+    /// Halvings of the load increment allowed for one scene step.
     pub max_halvings: usize,
     /// Seeded imperfection added at the start of every step.
     pub imperfection: Option<Imperfection>,
@@ -71,7 +58,7 @@ fn default_refresh() -> u64 {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Predictor {
-    /// The last equilibrium mapped affinely to the new strain ([`Compression::predict`]).
+    /// The last equilibrium mapped affinely to the new load ([`Load::predict`]).
     #[default]
     Affine,
     /// The secant through the last two equilibria, x_n + f (x_n - x_{n-1}) with f the ratio
@@ -100,19 +87,20 @@ pub struct StepRecord {
     pub step: usize,
     /// The scene step this state belongs to (halved sub-steps share the target).
     pub target_step: usize,
-    /// Axial strain Delta / L0 (compression positive).
+    /// The load parameter ([`super::loads`]): axial strain Delta / L0 (compression
+    /// positive), twist per length (rad/A) or curvature (1/A).
     pub load: f64,
     /// Energy split relative to the relaxed unloaded state (eV).
     pub energy: EnergyParts,
-    /// Axial reaction on the moving grip (eV/A, positive in compression).
-    pub reaction_ev_per_a: f64,
-    /// Axial reaction on the fixed grip (eV/A, positive in compression): equal to the
-    /// moving grip's at an equilibrium, up to the residual forces on the free DOFs.
-    pub reaction_bottom_ev_per_a: f64,
-    /// Compressive strain of the middle half of the tube (between the control rows at a
-    /// quarter and three quarters of the length, averaged over the walls): an extensometer
-    /// that the end zones (clamped rows, boundary layers) do not reach.
-    pub mid_strain: f64,
+    /// Generalised force on the grips ([`Load::reaction`]): axial force (eV/A, positive in
+    /// compression), torque or bending moment (eV/rad).
+    pub reaction: f64,
+    /// The same measured at the bottom grip ([`Load::reaction_bottom`]): equal to
+    /// `reaction` at an equilibrium, up to the residual forces on the free DOFs.
+    pub reaction_bottom: f64,
+    /// The load measured on the middle half of the tube ([`Load::mid_load`]): an
+    /// extensometer that the end zones (clamped rows, boundary layers) do not reach.
+    pub mid_load: f64,
     pub iterations: u64,
     /// Energy-and-gradient passes spent on this state: its minimisation, the predictor's
     /// and the measurement's, and those of the failed attempts (halvings) before it.
@@ -130,167 +118,6 @@ pub struct StepRecord {
     pub bridges_alive: f64,
     /// Re-solves of this state after bridges broke.
     pub resolves: usize,
-}
-
-/// The clamp of a compression run: masks and the reference grip positions.
-#[derive(Debug, Clone)]
-pub struct Compression {
-    /// Rows held at each end.
-    pub rows: usize,
-    fixed: Vec<bool>,
-    /// Global z DOF indices of the top clamped rows, and their relaxed values.
-    top_z: Vec<usize>,
-    top_ref: Vec<f64>,
-    /// Global z DOF indices of the bottom clamped rows.
-    bottom_z: Vec<usize>,
-    /// z of the lowest bottom edge row and the relaxed length L0, from it to the highest top
-    /// edge row over the walls (A).
-    z_bottom: f64,
-    length: f64,
-    /// Global z DOF indices of the quarter and three-quarter rows of every wall, and their
-    /// mean distance at the relaxed state.
-    quarter_rows: [Vec<usize>; 2],
-    mid_length: f64,
-}
-
-impl Compression {
-    /// Clamp `rows` end rows of every wall of `tube` at the relaxed state `dofs`.
-    pub fn new(tube: &Tube, dofs: &[f64], rows: usize) -> Result<Self, LoadError> {
-        if rows == 0 {
-            return Err(LoadError::NoClamp);
-        }
-        let mut fixed = vec![false; tube.dof_count()];
-        let mut top_z = Vec::new();
-        let mut bottom_z = Vec::new();
-        for (w, wall) in tube.walls().iter().enumerate() {
-            if wall.mesh().ends != AxialEnds::Open {
-                return Err(LoadError::NotOpen);
-            }
-            let total = wall.rows();
-            if 2 * rows >= total {
-                return Err(LoadError::TooFewRows {
-                    wall: w,
-                    rows,
-                    total,
-                });
-            }
-            for j in (0..rows).chain(total - rows..total) {
-                for i in 0..wall.mesh().columns {
-                    for d in 0..3 {
-                        fixed[tube.dof_index(w, i, j, d)] = true;
-                    }
-                    if j >= total - rows {
-                        top_z.push(tube.dof_index(w, i, j, 2));
-                    } else {
-                        bottom_z.push(tube.dof_index(w, i, j, 2));
-                    }
-                }
-            }
-        }
-        // L0 is the grip-to-grip extent of the tube, as in the atomistic reference (max z -
-        // min z of all atoms): from the lowest bottom edge row to the highest top edge row
-        // over the walls (each edge row's mean z), not the length of one wall (the walls of
-        // a relaxed tube end up to a few tenths of an A apart).
-        let edge = |w: usize, top: bool| -> f64 {
-            let wall = &tube.walls()[w];
-            let j = if top { wall.rows() - 1 } else { 0 };
-            let idx: Vec<usize> = (0..wall.mesh().columns)
-                .map(|i| tube.dof_index(w, i, j, 2))
-                .collect();
-            mean_at(&idx, dofs)
-        };
-        let walls = tube.walls().len();
-        let z_bottom = (0..walls)
-            .map(|w| edge(w, false))
-            .fold(f64::INFINITY, f64::min);
-        let z_top = (0..walls)
-            .map(|w| edge(w, true))
-            .fold(f64::NEG_INFINITY, f64::max);
-        let length = z_top - z_bottom;
-        let top_ref = top_z.iter().map(|&i| dofs[i]).collect();
-        let quarter = |f: f64| -> Vec<usize> {
-            tube.walls()
-                .iter()
-                .enumerate()
-                .flat_map(|(w, wall)| {
-                    let j = ((wall.rows() - 1) as f64 * f).round() as usize;
-                    (0..wall.mesh().columns).map(move |i| tube.dof_index(w, i, j, 2))
-                })
-                .collect()
-        };
-        let quarter_rows = [quarter(0.25), quarter(0.75)];
-        // The middle half must lie between the clamps; on very short meshes it does not.
-        let free_quarters = quarter_rows.iter().flatten().all(|&k| !fixed[k]);
-        let mid_length = if free_quarters {
-            mean_at(&quarter_rows[1], dofs) - mean_at(&quarter_rows[0], dofs)
-        } else {
-            f64::NAN
-        };
-        Ok(Self {
-            quarter_rows,
-            mid_length,
-            rows,
-            fixed,
-            top_z,
-            bottom_z,
-            top_ref,
-            z_bottom,
-            length,
-        })
-    }
-
-    pub fn fixed(&self) -> &[bool] {
-        &self.fixed
-    }
-    /// Relaxed grip-to-grip extent L0 over the walls (A).
-    pub fn length_a(&self) -> f64 {
-        self.length
-    }
-
-    /// Map `dofs` (at strain `from`) to strain `to`: the free z are scaled about the bottom
-    /// edge by (1 - to) / (1 - from), the top grip is translated rigidly to its relaxed
-    /// position minus `to` L0, the bottom grip stays.
-    pub fn predict(&self, dofs: &mut [f64], from: f64, to: f64) {
-        let f = (1.0 - to) / (1.0 - from);
-        for (k, z) in dofs.iter_mut().enumerate().skip(2).step_by(3) {
-            if !self.fixed[k] {
-                *z = self.z_bottom + (*z - self.z_bottom) * f;
-            }
-        }
-        self.place_grips(dofs, to);
-    }
-
-    /// Compressive strain of the middle half (see [`StepRecord::mid_strain`]); NaN when the
-    /// quarter rows are clamped (fewer than about 9 control rows).
-    pub fn mid_strain(&self, dofs: &[f64]) -> f64 {
-        1.0 - (mean_at(&self.quarter_rows[1], dofs) - mean_at(&self.quarter_rows[0], dofs))
-            / self.mid_length
-    }
-
-    /// Hold the grips at strain `to`: the top rows at their relaxed positions minus `to` L0
-    /// (the bottom rows are never moved).
-    pub fn place_grips(&self, dofs: &mut [f64], to: f64) {
-        for (&i, &z) in self.top_z.iter().zip(&self.top_ref) {
-            dofs[i] = z - to * self.length;
-        }
-    }
-
-    /// Axial reaction F = -sum dE/dz over the top clamped rows (eV/A).
-    pub fn reaction(&self, grad: &[f64]) -> f64 {
-        -self.top_z.iter().map(|&i| grad[i]).sum::<f64>()
-    }
-
-    /// The same at the bottom grip, +sum dE/dz over the bottom clamped rows (eV/A, positive
-    /// in compression): at an equilibrium it balances [`Self::reaction`] up to the residual
-    /// forces on the free DOFs (the energy is invariant under axial translation).
-    pub fn reaction_bottom(&self, grad: &[f64]) -> f64 {
-        self.bottom_z.iter().map(|&i| grad[i]).sum::<f64>()
-    }
-}
-
-/// Mean of `x` over the indices `idx`.
-fn mean_at(idx: &[usize], x: &[f64]) -> f64 {
-    idx.iter().map(|&i| x[i]).sum::<f64>() / idx.len() as f64
 }
 
 /// Re-solves allowed for one equilibrium whose term state keeps changing (bridges breaking
@@ -429,21 +256,31 @@ pub fn seed_imperfection(
     }
 }
 
-/// Evaluate the energy split and the reactions (top, bottom) at an equilibrium.
+/// Evaluate the energy split and the reactions (all grips, bottom grip) at an equilibrium
+/// at load `lambda`.
 fn measure(
     tube: &Tube,
     state: &mut TubeState,
     dofs: &[f64],
-    clamp: &Compression,
+    load: &Load,
+    lambda: f64,
 ) -> Result<(EnergyParts, [f64; 2]), LoadError> {
     let mut grad = vec![0.0; dofs.len()];
     let parts = tube.energy_gradient(dofs, state, &mut grad)?;
-    Ok((parts, [clamp.reaction(&grad), clamp.reaction_bottom(&grad)]))
+    Ok((
+        parts,
+        [
+            load.reaction(&grad, lambda),
+            load.reaction_bottom(&grad, lambda),
+        ],
+    ))
 }
 
-/// What a compression run returns: the records, and whether it completed every scene step.
+/// What a load-stepping run returns: the records, and whether it completed every scene
+/// step.
 #[derive(Debug, Clone)]
-pub struct CompressionRun {
+pub struct LoadRun {
+    pub kind: LoadKind,
     pub records: Vec<StepRecord>,
     pub reference: EnergyParts,
     pub length_a: f64,
@@ -451,30 +288,32 @@ pub struct CompressionRun {
     pub stopped: Option<String>,
 }
 
-/// Compress `tube` from the relaxed state `dofs` through the target strains `strains`
-/// (increasing, > 0), clamping `rows` end rows, with the optional seeded imperfection of
-/// `options` at every step. `observe` is called after every recorded
-/// state with the record and the DOFs (for morphology output and progress).
-pub fn compress(
+/// Step `tube` from the relaxed state `dofs` through the target loads `targets`
+/// (increasing, > 0) of a load of kind `kind` holding `rows` end rows, with the optional
+/// seeded imperfection of `options` at every step. `observe` is called after every
+/// recorded state with the record and the DOFs (for morphology output and progress).
+#[allow(clippy::too_many_arguments)]
+pub fn step_load(
     tube: &Tube,
     mut state: TubeState,
     mut dofs: Vec<f64>,
+    kind: LoadKind,
     rows: usize,
-    strains: &[f64],
+    targets: &[f64],
     options: &StepOptions,
     observe: &mut dyn FnMut(&StepRecord, &[f64]),
-) -> Result<CompressionRun, LoadError> {
-    let clamp = Compression::new(tube, &dofs, rows)?;
-    let (reference, [reaction0, bottom0]) = measure(tube, &mut state, &dofs, &clamp)?;
-    let mut records = Vec::with_capacity(strains.len() + 1);
+) -> Result<LoadRun, LoadError> {
+    let load = Load::new(kind, tube, &dofs, rows)?;
+    let (reference, [reaction0, bottom0]) = measure(tube, &mut state, &dofs, &load, 0.0)?;
+    let mut records = Vec::with_capacity(targets.len() + 1);
     let first = StepRecord {
         step: 0,
         target_step: 0,
         load: 0.0,
         energy: EnergyParts::default(),
-        reaction_ev_per_a: reaction0,
-        reaction_bottom_ev_per_a: bottom0,
-        mid_strain: 0.0,
+        reaction: reaction0,
+        reaction_bottom: bottom0,
+        mid_load: 0.0,
         iterations: 0,
         evaluations: 1,
         restarts: 0,
@@ -489,37 +328,37 @@ pub fn compress(
     };
     observe(&first, &dofs);
     records.push(first);
-    let mut strain = 0.0;
-    // The accepted state before `dofs`, with its strain (for the secant predictor).
+    let mut lambda = 0.0;
+    // The accepted state before `dofs`, with its load (for the secant predictor).
     let mut previous: Option<(f64, Vec<f64>)> = None;
     let mut stopped = None;
-    'targets: for (t, &target) in strains.iter().enumerate() {
+    'targets: for (t, &target) in targets.iter().enumerate() {
         // The increment is halved on each failure and then kept until the target is
         // reached: at most 2^max_halvings sub-steps per scene step, never a creeping
         // sequence of ever smaller ones.
-        let full = target - strain;
+        let full = target - lambda;
         let mut halvings = 0;
         // Evaluations of the failed attempts, charged to the state that follows them.
         let mut spent = 0;
-        while strain < target {
+        while lambda < target {
             let increment = full / f64::powi(2.0, halvings as i32);
-            let next = if target - (strain + increment) <= 1e-9 * full {
+            let next = if target - (lambda + increment) <= 1e-9 * full {
                 target
             } else {
-                strain + increment
+                lambda + increment
             };
             let start = Instant::now();
             let mut trial = dofs.clone();
-            clamp.predict(&mut trial, strain, next);
+            load.predict(&mut trial, lambda, next);
             let mut predictor_evaluations = 0;
-            if let (Predictor::Secant, Some((s_prev, x_prev))) = (options.predictor, &previous) {
-                let f = (next - strain) / (strain - s_prev);
+            if let (Predictor::Secant, Some((l_prev, x_prev))) = (options.predictor, &previous) {
+                let f = (next - lambda) / (lambda - l_prev);
                 let mut secant: Vec<f64> = dofs
                     .iter()
                     .zip(x_prev)
                     .map(|(x, p)| x + f * (x - p))
                     .collect();
-                clamp.place_grips(&mut secant, next);
+                load.place_grips(&mut secant, next);
                 let affine_energy = tube.energy(&trial, &mut state);
                 let secant_energy = tube.energy(&secant, &mut state);
                 predictor_evaluations = 2;
@@ -534,7 +373,7 @@ pub fn compress(
                     tube,
                     &mut trial,
                     imp,
-                    Some(clamp.fixed()),
+                    Some(load.fixed()),
                     (records.len() * 64 + halvings) as u64,
                 );
             }
@@ -543,7 +382,7 @@ pub fn compress(
             let snapshot = state.snapshot();
             let mut obj = TubeObjective::new(tube, std::mem::take(&mut state));
             let outcome =
-                solve_with_updates(&mut obj, &mut trial, Some(clamp.fixed()), &options.relax);
+                solve_with_updates(&mut obj, &mut trial, Some(load.fixed()), &options.relax);
             state = obj.state;
             let evaluations = obj.evaluations + predictor_evaluations;
             let converged =
@@ -558,21 +397,21 @@ pub fn compress(
                 Ok(r) => r,
                 Err(e) => {
                     stopped = Some(format!(
-                        "step {} (strain {next:.5}): {e} after {halvings} halvings",
+                        "step {} (load {next:.5e}): {e} after {halvings} halvings",
                         t + 1
                     ));
                     break 'targets;
                 }
             };
-            let (parts, [reaction, bottom]) = measure(tube, &mut state, &trial, &clamp)?;
+            let (parts, [reaction, bottom]) = measure(tube, &mut state, &trial, &load, next)?;
             let record = StepRecord {
                 step: records.len(),
                 target_step: t + 1,
                 load: next,
                 energy: parts - reference,
-                reaction_ev_per_a: reaction,
-                reaction_bottom_ev_per_a: bottom,
-                mid_strain: clamp.mid_strain(&trial),
+                reaction,
+                reaction_bottom: bottom,
+                mid_load: load.mid_load(&trial),
                 iterations: report.iterations,
                 evaluations: spent + evaluations + 1,
                 restarts: report.restarts,
@@ -589,26 +428,27 @@ pub fn compress(
             records.push(record);
             if !converged {
                 stopped = Some(format!(
-                    "step {} (strain {next:.5}) did not converge after {halvings} halvings: {:?}",
+                    "step {} (load {next:.5e}) did not converge after {halvings} halvings: {:?}",
                     t + 1,
                     report.termination
                 ));
                 break 'targets;
             }
-            previous = Some((strain, std::mem::replace(&mut dofs, trial)));
+            previous = Some((lambda, std::mem::replace(&mut dofs, trial)));
             spent = 0;
             // A preconditioner that let a step take many iterations no longer matches the
             // geometry (buckling, large rotations): build a fresh one for the next step.
             if report.iterations > options.refresh_preconditioner_after {
                 state.invalidate_preconditioner();
             }
-            strain = next;
+            lambda = next;
         }
     }
-    Ok(CompressionRun {
+    Ok(LoadRun {
+        kind,
         records,
         reference,
-        length_a: clamp.length_a(),
+        length_a: load.length_a(),
         stopped,
     })
 }

@@ -5,11 +5,13 @@
 //! Data flow: [`bspline`] (bases) and [`quadrature`] (rules) -> [`wall`] (per-point data,
 //! kinematics, energy and gradient kernels) -> [`relax`] (L-BFGS); [`vdw`] couples two walls
 //! by the homogenised Lennard-Jones energy; [`tube`] assembles walls and vdW pairs into one
-//! energy over one DOF vector; [`loading`] steps a load (compression) with clamped end rows.
+//! energy over one DOF vector; [`loads`] says what a load (compression, torsion, bending)
+//! holds and how it moves the end rows, and [`loading`] steps it.
 
 pub mod bridge;
 pub mod bspline;
 pub mod loading;
+pub mod loads;
 pub mod plbfgs;
 pub mod precond;
 pub mod quadrature;

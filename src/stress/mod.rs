@@ -24,7 +24,8 @@ use crate::material::sheet::relaxed_bond_length;
 use crate::potential::{default_rebo_path, Cutoff, Rebo};
 use crate::scene::run::{reference_cylinders, wall_references, WallReference};
 use crate::scene::{Scene, SceneError};
-use crate::shell::loading::{compress, relax_free, solve_with_updates, Compression, LoadError};
+use crate::shell::loading::{relax_free, solve_with_updates, step_load, LoadError};
+use crate::shell::loads::{Load, LoadKind};
 use crate::shell::relax::RelaxError;
 use crate::shell::{RelaxReport, Termination, Tube, TubeObjective};
 pub use cases::{case, Action, Case, Family};
@@ -366,9 +367,7 @@ fn classify_error(e: &LoadError) -> (Outcome, String) {
     let msg = e.to_string();
     match e {
         LoadError::Relax(RelaxError::MaskLength { .. } | RelaxError::DofLength { .. })
-        | LoadError::NotOpen
-        | LoadError::TooFewRows { .. }
-        | LoadError::NoClamp => (Outcome::Unexplained, format!("set-up error: {msg}")),
+        | LoadError::Grip(_) => (Outcome::Unexplained, format!("set-up error: {msg}")),
         _ => (Outcome::OutsideDomain, msg),
     }
 }
@@ -419,16 +418,17 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
     match &c.action {
         Action::Compress => {
             let mut finite = true;
-            let run = compress(
+            let run = step_load(
                 &tube,
                 state,
                 dofs,
+                scene.loading.kind(),
                 scene.boundary.clamped_rows,
-                &scene.strains(),
+                &scene.loads(),
                 &scene.step_options(),
                 &mut |r, x| {
                     finite &= r.energy.total().is_finite()
-                        && r.reaction_ev_per_a.is_finite()
+                        && r.reaction.is_finite()
                         && x.iter().all(|v| v.is_finite());
                 },
             );
@@ -457,9 +457,14 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
             stretch,
             slide_a,
         } => {
-            let clamp = match Compression::new(&tube, &dofs, scene.boundary.clamped_rows) {
+            let clamp = match Load::new(
+                LoadKind::Compression,
+                &tube,
+                &dofs,
+                scene.boundary.clamped_rows,
+            ) {
                 Ok(c) => c,
-                Err(e) => return classify_error(&e),
+                Err(e) => return classify_error(&LoadError::from(e)),
             };
             hold_map(&tube, &mut dofs, *twist_rad, *stretch, *slide_a);
             let mut obj = TubeObjective::new(&tube, state);

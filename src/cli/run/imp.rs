@@ -9,6 +9,7 @@ use cntqc::output::{run_plot, steps, vtu};
 use cntqc::potential::{default_rebo_path, Rebo};
 use cntqc::scene::run::{run_scene, Progress, SceneResult};
 use cntqc::scene::Scene;
+use cntqc::shell::loads::LoadKind;
 use serde_json::json;
 
 use super::Args;
@@ -85,6 +86,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         started: Instant::now(),
     };
     let every = scene.output.vtu_every;
+    let kind = scene.loading.kind();
     let per_span = scene.output.samples_per_span;
     let mut pvd: Vec<(f64, PathBuf)> = Vec::new();
     // The latest state without a snapshot, and the latest state of all.
@@ -140,14 +142,15 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             let width = 30;
             let done = r.target_step * width / targets.max(1);
             bar.line(&format!(
-                "[{}{}] {}/{} load {:.5} E {:.4} eV F {:.3} eV/A {} it {:.1} s{}",
+                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} {} it {:.1} s{}",
                 "#".repeat(done),
                 ".".repeat(width - done),
                 r.target_step,
                 targets,
                 r.load,
                 r.energy.total(),
-                r.reaction_ev_per_a,
+                r.reaction,
+                kind.reaction_unit(),
                 r.iterations,
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
@@ -191,12 +194,16 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     if every > 0 {
         vtu::write_pvd(&partial.join("morphology.pvd"), &pvd)?;
     }
-    steps::write(&partial, &result.run.records)?;
+    steps::write(&partial, kind, &result.run.records)?;
     run_plot::write(
         &partial.join("steps.png"),
         &format!("{}: energy and reaction", scene.name),
+        kind,
         &result.run.records,
-        result.summary.buckling_strain,
+        result
+            .summary
+            .critical_load
+            .or(result.summary.buckling_load),
     )?;
     let complete = result.run.stopped.is_none();
     let provenance = provenance(&args, &scene, &rebo_path, &result, complete)?;
@@ -296,8 +303,8 @@ fn provenance(
         })),
         "mesh": { "walls": walls, "dofs": tube.dof_count() },
         "units": {
-            "length": "A", "energy": "eV", "load": "axial strain (compression positive)",
-            "reaction": "eV/A (axial force on the moving grip, positive in compression)",
+            "length": "A", "energy": "eV", "load": kind_load_label(scene),
+            "reaction": kind_reaction_label(scene),
             "energies": "relative to the relaxed unloaded state",
         },
         "reference_energy_ev": result.run.reference,
@@ -347,25 +354,45 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         s.relax_iterations,
         s.relax_seconds
     ));
-    if let Some(k) = s.initial_stiffness_ev_per_a {
+    let kind = s.load_kind;
+    let unit = s.units.rigidity;
+    let what = match kind {
+        LoadKind::Compression => "axial stiffness dF/dstrain",
+        LoadKind::Torsion => "torsional rigidity dT/dtwist",
+        LoadKind::Bending => "bending rigidity dM/dcurvature",
+    };
+    let compare = |k: f64| {
+        format!(
+            "exact tubes sum {:.5e} ({:+.2} %); flat-sheet formula {:.5e} ({:+.2} %)",
+            s.exact_rigidity,
+            100.0 * (k / s.exact_rigidity - 1.0),
+            s.flat_formula_rigidity,
+            100.0 * (k / s.flat_formula_rigidity - 1.0)
+        )
+    };
+    if let Some(k) = s.initial_rigidity {
         t.push_str(&format!(
-            "pre-buckling stiffness dF/dstrain: {k:.1} eV/A; exact tubes sum {:.1} ({:+.2} %); 2 pi Y_s t sum R {:.1} ({:+.2} %)\n",
-            s.exact_stiffness_ev_per_a,
-            100.0 * (k / s.exact_stiffness_ev_per_a - 1.0),
-            s.flat_formula_ev_per_a,
-            100.0 * (k / s.flat_formula_ev_per_a - 1.0)
+            "pre-buckling {what}: {k:.5e} {unit}; {}\n",
+            compare(k)
         ));
     }
-    if let Some(km) = s.mid_stiffness_ev_per_a {
+    if let Some(km) = s.mid_rigidity {
         t.push_str(&format!(
-            "middle-half stiffness (strain between the quarter rows): {km:.1} eV/A; exact tubes {:+.2} %; 2 pi Y_s t sum R {:+.2} %\n",
-            100.0 * (km / s.exact_stiffness_ev_per_a - 1.0),
-            100.0 * (km / s.flat_formula_ev_per_a - 1.0)
+            "middle half (load between the quarter rows): {km:.5e} {unit}; {}\n",
+            compare(km)
         ));
     }
-    match s.buckling_strain {
+    match (s.rigidity_pre, s.rigidity_post, s.critical_load) {
+        (Some(pre), Some(post), Some(c)) => t.push_str(&format!(
+            "two-segment fit: rigidity {pre:.5e} -> {post:.5e} {unit} ({:.0} %), critical load {c:.5e} ({})\n",
+            100.0 * post / pre,
+            s.units.load
+        )),
+        _ => t.push_str("two-segment fit: no softening of 10 % within the load path\n"),
+    }
+    match s.buckling_load {
         Some(b) => t.push_str(&format!(
-            "buckling: the reaction first drops after strain {b:.5}\n"
+            "buckling: the reaction first drops after load {b:.5e}\n"
         )),
         None => t.push_str("buckling: no drop of the reaction within the load path\n"),
     }
@@ -376,4 +403,20 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         1e3 * s.seconds_per_evaluation
     ));
     t
+}
+
+fn kind_load_label(scene: &Scene) -> &'static str {
+    match scene.loading.kind() {
+        LoadKind::Compression => "axial strain Delta / L0 (compression positive)",
+        LoadKind::Torsion => "twist per length (rad/A) of the top grip against the bottom",
+        LoadKind::Bending => "curvature of the axis (1/A), ends turned by +-curvature L0 / 2",
+    }
+}
+
+fn kind_reaction_label(scene: &Scene) -> &'static str {
+    match scene.loading.kind() {
+        LoadKind::Compression => "eV/A (axial force on the moving grip, positive in compression)",
+        LoadKind::Torsion => "eV/rad (torque on the turned grip, along the twist)",
+        LoadKind::Bending => "eV/rad (bending moment, dE/d(relative end rotation))",
+    }
 }
