@@ -58,6 +58,8 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
         "provenance.json",
         "summary.txt",
         "morphology.pvd",
+        "morphology.csv",
+        "morphology.parquet",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
@@ -71,11 +73,22 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
         "energy_vdw_ev",
         "energy_bridge_ev",
         "reaction",
+        "reaction_nn",
+        "load_mid",
         "iterations",
         "converged",
+        "phase",
+        "ripple_amplitude_max_a",
     ] {
         assert!(header.contains(&c), "column {c} missing from {header:?}");
     }
+    // One morphology row per (state, wall): 4 states x 2 walls.
+    let morph = std::fs::read_to_string(out.join("morphology.csv")).unwrap();
+    assert_eq!(
+        morph.lines().next().unwrap(),
+        "step,load,wall,amplitude_a,rms_deviation_a,wave_number,axial_wavelength_a,helicity"
+    );
+    assert_eq!(morph.lines().count(), 1 + 4 * 2);
     let rows: Vec<Vec<String>> = csv
         .lines()
         .skip(1)
@@ -116,6 +129,13 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
     assert_eq!(p["scene_sha256"].as_str().unwrap().len(), 64);
     assert!(p["potential"]["rebo_sha256"].as_str().unwrap().len() == 64);
     assert!(p["summary"]["initial_rigidity"].as_f64().unwrap() > 0.0);
+    assert_eq!(p["summary"]["load_kind"], "compression");
+    assert_eq!(p["summary"]["units"]["rigidity"], "eV/A");
+    // Three small compression steps stay uniform (phase I).
+    assert_eq!(
+        p["summary"]["phases"],
+        serde_json::json!(["I", "I", "I", "I"])
+    );
     // Snapshots of steps 0 and 2 (every 2nd) and the last one (3), in time order.
     let pvd = std::fs::read_to_string(out.join("morphology.pvd")).unwrap();
     let listed: Vec<&str> = pvd

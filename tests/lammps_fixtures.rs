@@ -265,3 +265,60 @@ fn axially_strained_tubes_match_lammps() {
         tubes.len()
     );
 }
+
+/// Periodic twisted armchair tubes (`tube_twist_mtb-g2.json`; an (n,n) tube turned by
+/// k 2 pi / n over its box is periodic): the exact homogeneous helical tube at the same
+/// length and twist (radius and shift relaxed, `twisted_tube`) reproduces LAMMPS's twist
+/// energy, including the small walls' large curvature stiffening in shear (the exact-tube
+/// torsional rigidity of `cntqc run`'s summary rests on it).
+#[test]
+fn twisted_tubes_match_lammps() {
+    use cntqc::material::tube::twisted_tube;
+    let f = fixture("tube_twist", Cutoff::MtbG2);
+    let r = rebo(Cutoff::MtbG2);
+    let sheet = Sheet::new(r.clone()).unwrap();
+    let tubes = f["tubes"].as_array().expect("tubes");
+    assert!(tubes.len() >= 3);
+    let mut worst = 0.0f64;
+    for t in tubes {
+        let (n, m) = (num(t, "n") as u32, num(t, "m") as u32);
+        let chir = Chirality::new(n, m);
+        let relaxed = relax_tube(&r, sheet.a0(), chir).unwrap();
+        // The box holds `periods` relaxed periods: the axial stretch of the exact tube.
+        let period = num(t, "box_length_a") / num(t, "periods");
+        let stretch = period / relaxed.axial_period_a * relaxed.axial_stretch;
+        assert!(
+            (stretch / relaxed.axial_stretch - 1.0).abs() < 1e-6,
+            "({n},{m}): LAMMPS's relaxed period {period} against {}",
+            relaxed.axial_period_a
+        );
+        let states = t["states"].as_array().expect("states");
+        let at = |k: i64| {
+            states
+                .iter()
+                .find(|s| s["turns_k"].as_i64() == Some(k))
+                .unwrap_or_else(|| panic!("({n},{m}): no state k = {k}"))
+        };
+        let e0_lmp = num(at(0), "energy_per_atom_ev");
+        let e0 = twisted_tube(&r, sheet.a0(), chir, stretch, 0.0).unwrap();
+        for s in states.iter().filter(|s| s["turns_k"].as_i64() != Some(0)) {
+            let tau = num(s, "twist_rad_per_a");
+            let mine = twisted_tube(&r, sheet.a0(), chir, stretch, tau).unwrap();
+            let de_mine = mine.energy_per_atom_ev - e0.energy_per_atom_ev;
+            let de_lmp = num(s, "energy_per_atom_ev") - e0_lmp;
+            let rel = (de_mine / de_lmp - 1.0).abs();
+            eprintln!(
+                "({n},{m}) twist {tau:.4e} rad/A (R tau {:.4}): {de_mine:.9e} vs LAMMPS {de_lmp:.9e} eV/atom ({rel:.1e}); radius {:.6} vs {:.6} A",
+                tau * mine.radius_a,
+                mine.radius_a,
+                num(s, "mean_radius_a")
+            );
+            assert!(
+                rel < 1e-6,
+                "({n},{m}) twist {tau}: {de_mine:e} vs {de_lmp:e} eV/atom"
+            );
+            worst = worst.max(rel);
+        }
+    }
+    eprintln!("twisted tubes: max relative twist-energy difference {worst:.1e}");
+}

@@ -180,31 +180,43 @@ fn prebuckling_rigidity(
 
 #[test]
 fn dwcnt_prebuckling_torsion_and_bending_match_the_exact_tubes() {
+    // Measured: torsion -1.53 %, bending +1.25 % from the exact tubes; +29.4 % and +8.0 %
+    // from the flat formulas (the small walls' curvature stiffening, larger in shear).
     let (s, path) = scene("dwcnt_compression.json");
-    let (exact, _) =
+    let (exact, flat) =
         prebuckling_rigidity("DWCNT 6 nm", s.clone(), &path, LoadKind::Torsion, 1.5e-3);
-    assert!((exact - 1.0).abs() < 0.03, "torsion: {exact}");
-    let (exact, _) = prebuckling_rigidity("DWCNT 6 nm", s, &path, LoadKind::Bending, 1.5e-3);
-    assert!((exact - 1.0).abs() < 0.03, "bending: {exact}");
+    assert!((exact - 1.0).abs() < 0.025, "torsion: {exact}");
+    assert!(
+        flat > 1.25 && flat < 1.34,
+        "torsion against the flat formula: {flat}"
+    );
+    let (exact, flat) = prebuckling_rigidity("DWCNT 6 nm", s, &path, LoadKind::Bending, 1.5e-3);
+    assert!((exact - 1.0).abs() < 0.02, "bending: {exact}");
+    assert!(
+        flat > 1.05 && flat < 1.11,
+        "bending against the flat formula: {flat}"
+    );
 }
 
 #[test]
 fn mwcnt10_prebuckling_torsion_and_bending_match_the_exact_tubes_within_5_percent() {
     // The 34 nm scene cut to 6 nm, as the compression check: the middle-half rigidity does
-    // not depend on the length.
+    // not depend on the length. Issue 10 asks for 5 %; measured -0.63 % (torsion) and
+    // +0.64 % (bending), asserted at 1.5 %; against the flat formulas +1.94 % and +1.18 %
+    // (PHYSICS.md section 7: 6.49e4 and 9.0e4 nN nm^2).
     let (mut s, path) = scene("mwcnt10_compression.json");
     s.length_a = 60.0;
     let (exact, flat) =
         prebuckling_rigidity("10-wall 6 nm", s.clone(), &path, LoadKind::Torsion, 3e-4);
-    assert!((exact - 1.0).abs() < 0.05, "torsion: {exact}");
-    println!(
-        "torsion against the flat formula: {:+.2} % (PHYSICS.md: ~6.49e4 nN nm^2)",
-        100.0 * (flat - 1.0)
+    assert!((exact - 1.0).abs() < 0.015, "torsion: {exact}");
+    assert!(
+        flat > 1.01 && flat < 1.03,
+        "torsion against the flat formula: {flat}"
     );
     let (exact, flat) = prebuckling_rigidity("10-wall 6 nm", s, &path, LoadKind::Bending, 3e-4);
-    assert!((exact - 1.0).abs() < 0.05, "bending: {exact}");
-    println!(
-        "bending against the flat formula: {:+.2} % (PHYSICS.md: 9.0e4 nN nm^2)",
-        100.0 * (flat - 1.0)
+    assert!((exact - 1.0).abs() < 0.015, "bending: {exact}");
+    assert!(
+        flat > 1.005 && flat < 1.02,
+        "bending against the flat formula: {flat}"
     );
 }

@@ -477,3 +477,72 @@ fn discrete_sites_are_single_bridges_with_a_correct_gradient() {
         .to_string();
     assert!(e.contains("site 1"), "{e}");
 }
+
+#[test]
+fn preconditioner_bridge_springs_are_the_unstrained_bridges_second_derivatives() {
+    // Bridges at their rest length (r_0 = the gap) on coaxial periodic walls: moving the
+    // inner wall rigidly along the axis by t shears every bridge, E = N V_theta(atan(t/d))
+    // + N V_r(sqrt(d^2 + t^2)), d^2E/dt^2 = N k_theta / d^2 at t = 0; shrinking it by delta
+    // moves every bridge end inwards (the facing point by the basis-weighted mean of the
+    // control points' unit radials, a little less than delta). The preconditioner's bridge
+    // springs (its operator with bridges minus without) must give the bridge term's second
+    // derivative along both, and the slide's in closed form.
+    use cntqc::shell::precond::ShellPreconditioner;
+    let p = pair([16, 32], [6, 6], AxialEnds::Periodic, 24.0);
+    let law = BridgeLaw {
+        r0_a: R_OUT - R_IN,
+        ..LAW
+    };
+    let walls = vec![p.inner.clone(), p.outer.clone()];
+    let plain = Tube::new(walls.clone(), None).unwrap();
+    let bridged = Tube::new(walls, None)
+        .unwrap()
+        .with_bridges(tube_bridges(BridgeType::Sp3, law, 0.01))
+        .unwrap();
+    let x = plain.cylinders(&[R_IN, R_OUT], 1.0);
+    let n_inner = 3 * p.inner.control_points();
+    let n = bridges(&p, 0.01);
+    let form = |u: &[f64]| {
+        ShellPreconditioner::quadratic_form(&bridged, &x, 0.0, u).unwrap()
+            - ShellPreconditioner::quadratic_form(&plain, &x, 0.0, u).unwrap()
+    };
+    let mut axial = vec![0.0; x.len()];
+    for c in axial[..n_inner].chunks_exact_mut(3) {
+        c[2] = 1.0;
+    }
+    let mut radial = vec![0.0; x.len()];
+    for (c, y) in radial[..n_inner]
+        .chunks_exact_mut(3)
+        .zip(x[..n_inner].chunks_exact(3))
+    {
+        let r = (y[0] * y[0] + y[1] * y[1]).sqrt();
+        c[0] = -y[0] / r;
+        c[1] = -y[1] / r;
+    }
+    // The reference: the second difference of the bridge term's own energy along u (the
+    // master wall does not move, so its normal does not turn and no other term enters).
+    let second = |u: &[f64]| {
+        let h = 1e-3;
+        let e = |t: f64| {
+            let y: Vec<f64> = x.iter().zip(u).map(|(a, b)| a + t * b).collect();
+            bridged
+                .energy(&y, &mut bridged.state().unwrap())
+                .unwrap()
+                .bridge_ev
+        };
+        (e(h) + e(-h) - 2.0 * e(0.0)) / (h * h)
+    };
+    for (label, u) in [("axial slide", &axial), ("radial", &radial)] {
+        let (q, expected) = (form(u), second(u));
+        println!("{label}: u^T P_bridges u = {q:.9}, second difference {expected:.9}");
+        // The B-spline circles are not exact: the bridges sit a little off r_0 (O(n1^-4)).
+        assert!(
+            (q / expected - 1.0).abs() < 2e-4,
+            "{label}: {q} vs {expected}"
+        );
+    }
+    // The slide is a uniform shear of every bridge: N k_theta / d^2 in closed form.
+    let d = R_OUT - R_IN;
+    let (q, analytic) = (form(&axial), n * law.k_theta_ev_per_rad2 / (d * d));
+    assert!((q / analytic - 1.0).abs() < 1e-6, "{q} vs {analytic}");
+}

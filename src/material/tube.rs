@@ -130,3 +130,79 @@ fn relax_cylinder(
         newton_steps: steps,
     })
 }
+
+/// Metric and curvature of the (n, m) wall rolled into a helical surface: circumferential
+/// stretch `l1`, axial stretch `l2`, twist `tau` per deformed length (rad/A), circumference
+/// `|C_h|` of the reference sheet. With R = l1 |C_h| / (2 pi) and x = (R cos psi, R sin psi,
+/// l2 X2), psi = 2 pi X1 / |C_h| + tau l2 X2: C = [[l1^2, l1 l2 R tau], [., l2^2 (1 + R^2
+/// tau^2)]], K = [[l1^2 / R, l1 l2 tau], [., R l2^2 tau^2]]. The exponential Cauchy-Born map
+/// is exact on this surface as on the plain cylinder (tau = 0).
+pub fn helical_state(l1: f64, l2: f64, tau: f64, circumference: f64) -> (Sym2, Sym2) {
+    let r = l1 * circumference / (2.0 * std::f64::consts::PI);
+    (
+        Sym2::new(
+            l1 * l1,
+            l2 * l2 * (1.0 + r * r * tau * tau),
+            l1 * l2 * r * tau,
+        ),
+        Sym2::new(l1 * l1 / r, r * l2 * l2 * tau * tau, l1 * l2 * tau),
+    )
+}
+
+/// A homogeneous twisted tube ([`twisted_tube`]).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TwistedTube {
+    pub energy_per_atom_ev: f64,
+    pub radius_a: f64,
+    pub circumferential_stretch: f64,
+    pub inner_shift_a: [f64; 2],
+}
+
+/// The homogeneous (n, m) tube at a prescribed axial stretch (of the reference sheet) and
+/// twist per deformed length `twist` (rad/A), relaxed in radius (golden section on the
+/// circumferential stretch, to 1e-12) and inner shift: the exact reference for uniform
+/// torsion at fixed length (a periodic twisted armchair tube in LAMMPS).
+pub fn twisted_tube(
+    rebo: &Rebo,
+    a0: f64,
+    chirality: Chirality,
+    axial_stretch: f64,
+    twist: f64,
+) -> Result<TwistedTube, MaterialError> {
+    let start = axially_stretched_tube(rebo, a0, chirality, axial_stretch)?;
+    let lattice = ReferenceLattice::new(a0, chirality);
+    let ed = EnergyDensity::new(rebo.clone(), lattice.clone());
+    let circumference = lattice.circumference();
+    let mut eta = Vec2::new(start.inner_shift_a[0], start.inner_shift_a[1]);
+    let mut w = |l1: f64| -> Result<f64, MaterialError> {
+        let (c, k) = helical_state(l1, axial_stretch, twist, circumference);
+        Ok(ed.evaluate(c, k, &mut eta)?.w)
+    };
+    // Golden section on l1 within 2 % of the untwisted radius.
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let l0 = start.circumferential_stretch;
+    let (mut a, mut b) = (l0 * 0.98, l0 * 1.02);
+    let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
+    let (mut f1, mut f2) = (w(x1)?, w(x2)?);
+    while b - a > 1e-12 {
+        if f1 < f2 {
+            b = x2;
+            (x2, f2) = (x1, f1);
+            x1 = b - g * (b - a);
+            f1 = w(x1)?;
+        } else {
+            a = x1;
+            (x1, f1) = (x2, f2);
+            x2 = a + g * (b - a);
+            f2 = w(x2)?;
+        }
+    }
+    let l1 = 0.5 * (a + b);
+    let e = w(l1)?;
+    Ok(TwistedTube {
+        energy_per_atom_ev: e * lattice.area_per_atom(),
+        radius_a: l1 * circumference / (2.0 * std::f64::consts::PI),
+        circumferential_stretch: l1,
+        inner_shift_a: [eta.x, eta.y],
+    })
+}

@@ -12,12 +12,17 @@ use std::path::Path;
 use polars::prelude::*;
 
 use super::OutputError;
+use crate::morphology::{Morphology, WallMorphology};
 use crate::shell::loading::StepRecord;
 use crate::shell::loads::LoadKind;
 use crate::units::{NN_NM_PER_EV, NN_PER_EV_PER_A};
 
 /// The records as a DataFrame (energies relative to the relaxed unloaded state).
-pub fn frame(kind: LoadKind, records: &[StepRecord]) -> Result<DataFrame, OutputError> {
+pub fn frame(
+    kind: LoadKind,
+    records: &[StepRecord],
+    morphology: &[Morphology],
+) -> Result<DataFrame, OutputError> {
     let (si_name, si_factor) = match kind {
         LoadKind::Compression => ("reaction_nn", NN_PER_EV_PER_A),
         LoadKind::Torsion => ("torque_nn_nm", NN_NM_PER_EV),
@@ -63,22 +68,112 @@ pub fn frame(kind: LoadKind, records: &[StepRecord]) -> Result<DataFrame, Output
             col_f("preconditioner_s", &|r| r.preconditioner_s),
             col_f("bridges_alive", &|r| r.bridges_alive),
             col_u("resolves", &|r| r.resolves as u64),
+            Column::new(
+                "phase".into(),
+                morphology
+                    .iter()
+                    .map(|m| m.phase.roman())
+                    .collect::<Vec<&str>>(),
+            ),
+            Column::new(
+                "ripple_amplitude_max_a".into(),
+                morphology
+                    .iter()
+                    .map(|m| m.walls.iter().map(|w| w.amplitude_a).fold(0.0, f64::max))
+                    .collect::<Vec<f64>>(),
+            ),
+        ],
+    )?;
+    Ok(df)
+}
+
+/// The per-wall morphology of every recorded state, one row per (state, wall): `step`,
+/// `load`, `wall` (0 = innermost), `amplitude_a`, `rms_deviation_a`, `wave_number`,
+/// `axial_wavelength_a` (empty when the pattern is uniform along the axis), `helicity`
+/// ([`crate::morphology`]).
+pub fn morphology_frame(
+    records: &[StepRecord],
+    morphology: &[Morphology],
+) -> Result<DataFrame, OutputError> {
+    let rows: Vec<(&StepRecord, &WallMorphology)> = records
+        .iter()
+        .zip(morphology)
+        .flat_map(|(r, m)| m.walls.iter().map(move |w| (r, w)))
+        .collect();
+    let df = DataFrame::new(
+        rows.len(),
+        vec![
+            Column::new(
+                "step".into(),
+                rows.iter()
+                    .map(|(r, _)| r.step as u64)
+                    .collect::<Vec<u64>>(),
+            ),
+            Column::new(
+                "load".into(),
+                rows.iter().map(|(r, _)| r.load).collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "wall".into(),
+                rows.iter()
+                    .map(|(_, w)| w.wall as u64)
+                    .collect::<Vec<u64>>(),
+            ),
+            Column::new(
+                "amplitude_a".into(),
+                rows.iter()
+                    .map(|(_, w)| w.amplitude_a)
+                    .collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "rms_deviation_a".into(),
+                rows.iter()
+                    .map(|(_, w)| w.rms_deviation_a)
+                    .collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "wave_number".into(),
+                rows.iter()
+                    .map(|(_, w)| w.wave_number as u64)
+                    .collect::<Vec<u64>>(),
+            ),
+            Column::new(
+                "axial_wavelength_a".into(),
+                rows.iter()
+                    .map(|(_, w)| w.axial_wavelength_a)
+                    .collect::<Vec<Option<f64>>>(),
+            ),
+            Column::new(
+                "helicity".into(),
+                rows.iter().map(|(_, w)| w.helicity).collect::<Vec<f64>>(),
+            ),
         ],
     )?;
     Ok(df)
 }
 
 /// Write `steps.csv` and `steps.parquet` into `dir`.
-pub fn write(dir: &Path, kind: LoadKind, records: &[StepRecord]) -> Result<(), OutputError> {
-    let mut df = frame(kind, records)?;
+/// Write `steps.csv`, `steps.parquet`, `morphology.csv` and `morphology.parquet` into
+/// `dir`.
+pub fn write(
+    dir: &Path,
+    kind: LoadKind,
+    records: &[StepRecord],
+    morphology: &[Morphology],
+) -> Result<(), OutputError> {
     let open = |name: &str| {
         let path = dir.join(name);
         std::fs::File::create(&path).map_err(|cause| OutputError::Write { path, cause })
     };
-    CsvWriter::new(open("steps.csv")?)
-        .include_header(true)
-        .with_float_precision(Some(10))
-        .finish(&mut df)?;
-    ParquetWriter::new(open("steps.parquet")?).finish(&mut df)?;
+    for (stem, mut df) in [
+        ("steps", frame(kind, records, morphology)?),
+        ("morphology", morphology_frame(records, morphology)?),
+    ] {
+        CsvWriter::new(open(&format!("{stem}.csv"))?)
+            .include_header(true)
+            .with_float_precision(Some(10))
+            .finish(&mut df)?;
+        ParquetWriter::new(open(&format!("{stem}.parquet"))?).finish(&mut df)?;
+    }
     Ok(())
 }

@@ -9,10 +9,11 @@ use super::fits::{first_drop, initial_rigidity, two_segments, TwoSegments};
 use super::{Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::sheet::{relaxed_bond_length, Sheet};
-use crate::material::tube::{axially_stretched_tube, relax_tube, RelaxedTube};
+use crate::material::tube::{axially_stretched_tube, helical_state, relax_tube, RelaxedTube};
 use crate::material::EnergyDensity;
 use crate::material::MaterialError;
-use crate::math::{Sym2, Vec2};
+use crate::math::Vec2;
+use crate::morphology::{analyse, Criteria, Morphology, Phase};
 use crate::potential::Rebo;
 use crate::shell::loading::{relax_free, step_load, LoadError, LoadRun, StepRecord};
 use crate::shell::loads::LoadKind;
@@ -32,6 +33,8 @@ pub enum RunError {
     Relax(LoadError),
     #[error("load stepping: {0}")]
     Load(LoadError),
+    #[error("morphology: {0}")]
+    Morphology(crate::shell::ShellError),
     #[error("the initial free relaxation did not converge ({0}); loosen solver.relax_tolerance_ev_per_a or raise solver.max_iterations")]
     NotRelaxed(String),
 }
@@ -55,6 +58,7 @@ pub enum Progress<'a> {
         record: &'a StepRecord,
         dofs: &'a [f64],
         targets: usize,
+        morphology: &'a Morphology,
     },
 }
 
@@ -127,6 +131,12 @@ pub struct Summary {
     pub critical_load: Option<f64>,
     pub critical_reaction: Option<f64>,
     pub two_segment_fit: Option<TwoSegments>,
+    /// The phase of every recorded state ([`crate::morphology`]: I uniform, II rippling,
+    /// III Yoshimura), and the criteria used.
+    pub phases: Vec<&'static str>,
+    pub phase_criteria: Criteria,
+    /// The first load at which the tube is no longer in phase I.
+    pub first_rippled_load: Option<f64>,
     pub young_2d_n_per_m: f64,
     pub walls: Vec<WallReference>,
     pub relaxed_mean_radii_a: Vec<f64>,
@@ -149,6 +159,8 @@ pub struct SceneResult {
     pub relax: RelaxReport,
     pub relaxed_dofs: Vec<f64>,
     pub run: LoadRun,
+    /// The morphology of every recorded state, in the order of `run.records`.
+    pub morphology: Vec<Morphology>,
     pub summary: Summary,
 }
 
@@ -229,17 +241,12 @@ pub fn exact_tube_torsion(
 ) -> Result<f64, MaterialError> {
     let lattice = ReferenceLattice::new(a0, chir);
     let ed = EnergyDensity::new(rebo.clone(), lattice.clone());
-    let (l1, l2, r) = (t.circumferential_stretch, t.axial_stretch, t.radius_a);
-    let h = shear_step / r;
+    let (l1, l2) = (t.circumferential_stretch, t.axial_stretch);
+    let h = shear_step / t.radius_a;
     let mut eta = Vec2::new(t.inner_shift_a[0], t.inner_shift_a[1]);
     // Energy per deformed length: W per reference area times |C_h| / l2.
     let mut e = |tau: f64| -> Result<f64, MaterialError> {
-        let c = Sym2::new(
-            l1 * l1,
-            l2 * l2 * (1.0 + r * r * tau * tau),
-            l1 * l2 * r * tau,
-        );
-        let k = Sym2::new(l1 * l1 / r, r * l2 * l2 * tau * tau, l1 * l2 * tau);
+        let (c, k) = helical_state(l1, l2, tau, lattice.circumference());
         Ok(ed.evaluate(c, k, &mut eta)?.w * lattice.circumference() / l2)
     };
     let e0 = e(0.0)?;
@@ -247,12 +254,20 @@ pub fn exact_tube_torsion(
 }
 
 /// The loads up to which [`Summary::initial_rigidity`] fits the reaction: 1 % strain in
-/// compression (as the atomistic references); in torsion and bending the pre-buckling
-/// branch, up to the critical load of the two-segment fit (the whole path without one).
-pub fn initial_window(kind: LoadKind, max_load: f64, fit: Option<&TwoSegments>) -> f64 {
+/// compression (as the atomistic references); in torsion and bending the first 30 % of the
+/// pre-buckling branch (up to the critical load of the two-segment fit, the whole path
+/// without one), at least the first two steps. REBO-II's shear response stiffens at once
+/// (its angle spline is only C2 at 120 degrees, so the energy carries a |gamma|^3 term):
+/// on the 34 nm 10-wall tube the torque's increments grow by 37 % up to 1e-3 rad/A, and a
+/// quadratic fit through the origin over the whole branch puts GJ 4.6 % high, over its
+/// first 30 % 0.6 % high (against the exact tubes).
+pub fn initial_window(kind: LoadKind, targets: &[f64], fit: Option<&TwoSegments>) -> f64 {
     match kind {
         LoadKind::Compression => 0.01,
-        LoadKind::Torsion | LoadKind::Bending => fit.map_or(max_load, |f| f.critical_load),
+        LoadKind::Torsion | LoadKind::Bending => {
+            let end = fit.map_or(targets.last().copied().unwrap_or(0.0), |f| f.critical_load);
+            (0.3 * end).max(targets.get(1).copied().unwrap_or(0.0))
+        }
     }
 }
 
@@ -315,6 +330,8 @@ pub fn run_scene(
 
     let loads = scene.loads();
     let targets = loads.len();
+    let criteria = Criteria::default();
+    let mut morphology = Vec::with_capacity(targets + 1);
     let kind = scene.loading.kind();
     let run = step_load(
         &tube,
@@ -325,14 +342,29 @@ pub fn run_scene(
         &loads,
         &scene.step_options(),
         &mut |record, dofs| {
-            observe(Progress::Step {
-                record,
+            let m = analyse(
+                &tube,
                 dofs,
-                targets,
-            })
+                scene.output.samples_per_span,
+                scene.boundary.clamped_rows,
+                &criteria,
+            );
+            if let Ok(m) = &m {
+                observe(Progress::Step {
+                    record,
+                    dofs,
+                    targets,
+                    morphology: m,
+                });
+            }
+            morphology.push(m);
         },
     )
     .map_err(RunError::Load)?;
+    let morphology = morphology
+        .into_iter()
+        .collect::<Result<Vec<Morphology>, _>>()
+        .map_err(RunError::Morphology)?;
     let steps = &run.records[1..];
     let seconds_per_step = if steps.is_empty() {
         0.0
@@ -340,7 +372,7 @@ pub fn run_scene(
         steps.iter().map(|r| r.wall_time_s).sum::<f64>() / steps.len() as f64
     };
     let fit = two_segments(&run.records, MIN_SOFTENING);
-    let window = initial_window(kind, loads.last().copied().unwrap_or(0.0), fit.as_ref());
+    let window = initial_window(kind, &loads, fit.as_ref());
     let summary = Summary {
         load_kind: kind,
         units: SummaryUnits {
@@ -358,6 +390,14 @@ pub fn run_scene(
         critical_load: fit.map(|f| f.critical_load),
         critical_reaction: fit.map(|f| f.critical_reaction),
         two_segment_fit: fit,
+        phases: morphology.iter().map(|m| m.phase.roman()).collect(),
+        phase_criteria: criteria,
+        first_rippled_load: run
+            .records
+            .iter()
+            .zip(&morphology)
+            .find(|(r, m)| r.converged && m.phase != Phase::Uniform)
+            .map(|(r, _)| r.load),
         young_2d_n_per_m: yt,
         walls,
         relaxed_mean_radii_a,
@@ -377,6 +417,7 @@ pub fn run_scene(
         relax,
         relaxed_dofs,
         run,
+        morphology,
         summary,
     })
 }

@@ -271,6 +271,39 @@ impl BridgeGeometry {
     }
 }
 
+/// The linearised stiffness of one master point's bridges, for a preconditioner: the
+/// master element and basis values, the facing slave nodes and basis values, and the
+/// stiffnesses along the bridge (radial, k_r times the bridges the point stands for) and
+/// across it (k_theta / r_0^2 times the same, from theta ~ s / r_0).
+pub struct BridgeSpring<'a> {
+    pub element: usize,
+    pub master: &'a QuadraturePoint,
+    pub slave_nodes: [usize; NODES],
+    pub slave_value: [f64; NODES],
+    pub radial: f64,
+    pub tangential: f64,
+}
+
+impl BridgeGeometry {
+    /// Every master point's [`BridgeSpring`] (broken or not: a preconditioner needs no
+    /// precision).
+    pub fn springs(&self) -> impl Iterator<Item = BridgeSpring<'_>> {
+        let (kr, kt, r0) = (
+            self.law.k_r_ev_per_a2,
+            self.law.k_theta_ev_per_rad2,
+            self.law.r0_a,
+        );
+        (0..self.master.len()).map(move |p| BridgeSpring {
+            element: self.element[p],
+            master: &self.master[p],
+            slave_nodes: self.facing[p].nodes,
+            slave_value: self.facing[p].value,
+            radial: kr * self.weight[p],
+            tangential: kt / (r0 * r0) * self.weight[p],
+        })
+    }
+}
+
 /// One bridge sample evaluated: energy density factor and derivatives.
 struct Sample {
     energy: f64,

@@ -486,7 +486,8 @@ mod tests {
     fn series_branches_join_the_closed_forms_at_the_switch() {
         // Either side of |a| = 1e-4 the two branches agree, and both match the naive
         // closed forms a little further out (where these lose no digits yet).
-        let fs: [(&dyn Fn(f64) -> f64, &dyn Fn(f64) -> f64); 5] = [
+        type Scalar = dyn Fn(f64) -> f64;
+        let fs: [(&Scalar, &Scalar); 5] = [
             (&one_minus_cos_over, &|a: f64| (1.0 - a.cos()) / a),
             (&one_minus_cos_over_d, &|a: f64| {
                 a.sin() / a - (1.0 - a.cos()) / (a * a)

@@ -15,7 +15,9 @@
 //!   bending: w D (k11^2 + k22^2 + 2 nu k11 k22 + 2 (1 - nu) k12^2), k_ab = n . dx_,ab
 //!     (the variation of the normal dropped: a preconditioner, not the tangent);
 //!   vdW: k (n . (dx_p - dy_q))^2, k = rho_A rho_B Phi''(gap) w, y_q the point of the other
-//!     wall with the same fractional parameters.
+//!     wall with the same fractional parameters;
+//!   bridges: per master point standing for N bridges, N k_r (n . (dx_p - dy_q))^2 plus
+//!     N k_theta / r_0^2 |(I - n n^T)(dx_p - dy_q)|^2, y_q the facing slave point.
 //! Y, nu and D are REBO-II's flat-sheet values measured by the constitutive core (README:
 //! Y_s t = 242.9 N/m, nu = 0.397, D = 1.402 eV); precision is not needed here. Fixed DOFs are
 //! left out of the system; a small multiple of the mean diagonal is added so that rigid-body
@@ -409,6 +411,43 @@ impl ShellPreconditioner {
                 }
             }
         }
+        // Bridge springs: along the master's normal (k_r) and across it (k_theta / r_0^2),
+        // between each master point and its facing slave point.
+        for ((inner, outer), geometry) in tube.bridge_pairs() {
+            let wo = &walls[*outer];
+            for b in geometry.springs() {
+                let own = wo.elements()[b.element].nodes.map(|i| node_of(*outer, i));
+                let xe = wo.gather(b.element, &wall_dofs[*outer]);
+                let Some(geo) = point_kinematics(b.master, &xe) else {
+                    continue;
+                };
+                let other = b.slave_nodes.map(|j| node_of(*inner, j));
+                for &i in &own {
+                    adjacency[i].extend_from_slice(&other);
+                }
+                for &j in &other {
+                    adjacency[j].extend_from_slice(&own);
+                }
+                let t1 = geo.tangents[0].normalize();
+                let t2 = geo.normal.cross(&t1);
+                for (k, dir) in [
+                    (b.radial, geo.normal),
+                    (b.tangential, t1),
+                    (b.tangential, t2),
+                ] {
+                    if k > 0.0 {
+                        springs.push(Spring {
+                            own,
+                            own_value: b.master.value,
+                            other,
+                            other_value: b.slave_value,
+                            k,
+                            normal: dir,
+                        });
+                    }
+                }
+            }
+        }
         let mut blocks = NodeBlocks::new(adjacency);
         let mut geometric = with_stress.then(|| blocks.zeroed());
         // Fractional axial position of every node, for the fill-reducing ordering.
@@ -514,7 +553,7 @@ impl ShellPreconditioner {
                 }
             }
         }
-        // vdW springs k (n . (dx_p - dy_q))^2 along a's normal.
+        // vdW and bridge springs k (d . (dx_p - dy_q))^2 along their direction d.
         for s in &springs {
             let both = |i: usize| -> (usize, f64) {
                 if i < NODES {

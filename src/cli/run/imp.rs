@@ -138,11 +138,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             record: r,
             dofs,
             targets,
+            morphology,
         } => {
             let width = 30;
             let done = r.target_step * width / targets.max(1);
             bar.line(&format!(
-                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} {} it {:.1} s{}",
+                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} phase {} ripple {:.3} A {} it {:.1} s{}",
                 "#".repeat(done),
                 ".".repeat(width - done),
                 r.target_step,
@@ -151,6 +152,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 r.energy.total(),
                 r.reaction,
                 kind.reaction_unit(),
+                morphology.phase.roman(),
+                morphology
+                    .walls
+                    .iter()
+                    .map(|w| w.amplitude_a)
+                    .fold(0.0, f64::max),
                 r.iterations,
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
@@ -194,7 +201,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     if every > 0 {
         vtu::write_pvd(&partial.join("morphology.pvd"), &pvd)?;
     }
-    steps::write(&partial, kind, &result.run.records)?;
+    steps::write(&partial, kind, &result.run.records, &result.morphology)?;
     run_plot::write(
         &partial.join("steps.png"),
         &format!("{}: energy and reaction", scene.name),
@@ -390,6 +397,19 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         )),
         _ => t.push_str("two-segment fit: no softening of 10 % within the load path\n"),
     }
+    // The phase sequence: each phase with the first load it was seen at.
+    let mut sequence: Vec<String> = Vec::new();
+    let mut last = "";
+    for (rec, phase) in r.run.records.iter().zip(&s.phases) {
+        if *phase != last {
+            sequence.push(format!("{phase} from {:.4e}", rec.load));
+            last = phase;
+        }
+    }
+    t.push_str(&format!(
+        "phases (I uniform, II rippling, III Yoshimura; morphology.csv): {}\n",
+        sequence.join(" -> ")
+    ));
     match s.buckling_load {
         Some(b) => t.push_str(&format!(
             "buckling: the reaction first drops after load {b:.5e}\n"

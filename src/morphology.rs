@@ -1,0 +1,315 @@
+//! Morphology of a deformed tube (PHYSICS.md section 6): per wall the ripple amplitude, the
+//! circumferential wave number, the axial wavelength and the handedness of the pattern, and
+//! the phase of the tube, I (uniform), II (rippling) or III (Yoshimura, diamond).
+//!
+//! Each wall is sampled on a regular parameter grid (`samples_per_span` per knot span, as
+//! the VTU snapshots), without the clamped end zones (the first and last `clamped_rows`
+//! spans). Ring j (one axial parameter value) has its own centre c_j, the mean of its
+//! samples, so that a bent or Euler-buckled axis is not counted as ripple; the ring-local
+//! radial deviation is d_ij = |p_ij - c_j| - mean_i |p_ij - c_j|. With n samples around,
+//! d is analysed by a 2-D discrete Fourier transform over (around, along), the axial
+//! direction Hann-windowed (the wall is not periodic along its axis):
+//!
+//! - `amplitude_a`: the largest half peak-to-peak of d over the rings (A);
+//! - `wave_number`: the circumferential mode m >= 2 with the most power (m = 0 and 1 are
+//!   removed by the ring mean and centre);
+//! - `axial_wavelength_a`: free length / q for the axial mode q >= 1 with the most power at
+//!   that m (`None` when q = 0 dominates: a pattern uniform along the axis);
+//! - `helicity`: (P(m, +q) - P(m, -q)) / (P(m, +q) + P(m, -q)) at the dominant (m, q):
+//!   +-1 for a single helical family (torsion ripples), 0 for a standing or diamond pattern
+//!   (two families of opposite hand).
+//!
+//! Phase, from the wall with the largest amplitude: I if that amplitude is below
+//! [`Criteria::ripple_amplitude_a`]; III if it is buckled, has an axial wave and the two
+//! hands carry comparable power (|helicity| < [`Criteria::diamond_helicity`]), and the
+//! buckled walls cover the circumference (the dominant mode m >= 3: a diamond pattern runs
+//! all around); II otherwise. These are heuristics on the 2-D spectrum, not the paper's
+//! (visual) classification; the numbers are reported so that other criteria can be applied.
+
+use crate::math::Vec3;
+use crate::shell::{ShellError, Tube};
+
+/// Thresholds of the phase classification.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Criteria {
+    /// Ripple amplitude above which a wall counts as buckled (A).
+    pub ripple_amplitude_a: f64,
+    /// |helicity| below which the pattern counts as two families of opposite hand.
+    pub diamond_helicity: f64,
+}
+
+impl Default for Criteria {
+    fn default() -> Self {
+        Self {
+            ripple_amplitude_a: 0.1,
+            diamond_helicity: 0.5,
+        }
+    }
+}
+
+/// The morphology of one wall.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct WallMorphology {
+    pub wall: usize,
+    pub amplitude_a: f64,
+    /// RMS of d over the analysed part of the wall (A).
+    pub rms_deviation_a: f64,
+    pub wave_number: usize,
+    pub axial_wavelength_a: Option<f64>,
+    pub helicity: f64,
+}
+
+/// Phase of a tube's morphology.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Phase {
+    /// Phase I: uniform deformation.
+    Uniform,
+    /// Phase II: rippling.
+    Rippling,
+    /// Phase III: Yoshimura (diamond) pattern.
+    Yoshimura,
+}
+
+impl Phase {
+    pub fn roman(self) -> &'static str {
+        match self {
+            Self::Uniform => "I",
+            Self::Rippling => "II",
+            Self::Yoshimura => "III",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Morphology {
+    pub walls: Vec<WallMorphology>,
+    pub phase: Phase,
+}
+
+/// The deviation field of a grid of `na` points around by `nb` rings (column-fastest):
+/// ring-local radial deviations d_ij.
+pub fn ring_deviations(points: &[Vec3], na: usize, nb: usize) -> Vec<f64> {
+    let mut d = Vec::with_capacity(na * nb);
+    for j in 0..nb {
+        let ring = &points[j * na..(j + 1) * na];
+        let c = ring.iter().sum::<Vec3>() / na as f64;
+        let r: Vec<f64> = ring.iter().map(|p| (p - c).norm()).collect();
+        let mean = r.iter().sum::<f64>() / na as f64;
+        d.extend(r.iter().map(|x| x - mean));
+    }
+    d
+}
+
+/// Analyse a deviation field d (`na` around, `nb` along, column-fastest) over an axial
+/// length `length_a`.
+pub fn analyse_field(
+    d: &[f64],
+    na: usize,
+    nb: usize,
+    length_a: f64,
+    wall: usize,
+) -> WallMorphology {
+    let amplitude_a = (0..nb)
+        .map(|j| {
+            let ring = &d[j * na..(j + 1) * na];
+            let (lo, hi) = ring
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                    (l.min(x), h.max(x))
+                });
+            0.5 * (hi - lo)
+        })
+        .fold(0.0, f64::max);
+    let rms_deviation_a = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+    // Hann window along the axis.
+    let window: Vec<f64> = (0..nb)
+        .map(|j| {
+            if nb < 3 {
+                1.0
+            } else {
+                0.5 - 0.5 * (2.0 * std::f64::consts::PI * j as f64 / (nb - 1) as f64).cos()
+            }
+        })
+        .collect();
+    // Power P(m, q), m = 2..=na/2 around, q = -(nb/2)..=nb/2 along (signed: the hand), by
+    // a separable transform: around each ring first, then along the axis per m.
+    let qmax = (nb / 2) as i64;
+    let mmax = na / 2;
+    let tau = 2.0 * std::f64::consts::PI;
+    let around: Vec<Vec<(f64, f64)>> = (0..nb)
+        .map(|j| {
+            (0..=mmax)
+                .map(|m| {
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for i in 0..na {
+                        let (sn, cs) = (tau * (m * i) as f64 / na as f64).sin_cos();
+                        let v = d[j * na + i] * window[j];
+                        re += v * cs;
+                        im -= v * sn;
+                    }
+                    (re, im)
+                })
+                .collect()
+        })
+        .collect();
+    let mut by_m = vec![0.0; mmax + 1];
+    let mut table = vec![vec![0.0; (2 * qmax + 1) as usize]; mmax + 1];
+    for (m, row) in table.iter_mut().enumerate().skip(2) {
+        for q in -qmax..=qmax {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (j, a) in around.iter().enumerate() {
+                let (sn, cs) = (tau * (q * j as i64) as f64 / nb as f64).sin_cos();
+                // (a.0 + i a.1) (cs - i sn)
+                re += a[m].0 * cs + a[m].1 * sn;
+                im += a[m].1 * cs - a[m].0 * sn;
+            }
+            let p = re * re + im * im;
+            row[(q + qmax) as usize] = p;
+            by_m[m] += p;
+        }
+    }
+    let wave_number = (2..=mmax)
+        .max_by(|&a, &b| by_m[a].total_cmp(&by_m[b]))
+        .unwrap_or(0);
+    let (axial_wavelength_a, helicity) = if wave_number >= 2 {
+        let row = &table[wave_number];
+        let at = |q: i64| row[(q + qmax) as usize];
+        let best_q = (0..=qmax)
+            .max_by(|&a, &b| (at(a) + at(-a)).total_cmp(&(at(b) + at(-b))))
+            .unwrap_or(0);
+        if best_q == 0 {
+            (None, 0.0)
+        } else {
+            let (plus, minus) = (at(best_q), at(-best_q));
+            (
+                Some(length_a / best_q as f64),
+                (plus - minus) / (plus + minus).max(1e-300),
+            )
+        }
+    } else {
+        (None, 0.0)
+    };
+    WallMorphology {
+        wall,
+        amplitude_a,
+        rms_deviation_a,
+        wave_number,
+        axial_wavelength_a,
+        helicity,
+    }
+}
+
+/// The phase of a tube from its walls' morphologies ([`Criteria`]; module documentation).
+pub fn classify(walls: &[WallMorphology], criteria: &Criteria) -> Phase {
+    let Some(worst) = walls
+        .iter()
+        .max_by(|a, b| a.amplitude_a.total_cmp(&b.amplitude_a))
+    else {
+        return Phase::Uniform;
+    };
+    if worst.amplitude_a < criteria.ripple_amplitude_a {
+        Phase::Uniform
+    } else if worst.axial_wavelength_a.is_some()
+        && worst.helicity.abs() < criteria.diamond_helicity
+        && worst.wave_number >= 3
+    {
+        Phase::Yoshimura
+    } else {
+        Phase::Rippling
+    }
+}
+
+/// Analyse every wall of `tube` at `dofs`, sampled `samples_per_span` times per knot span,
+/// leaving out `clamped_rows` spans at each end.
+pub fn analyse(
+    tube: &Tube,
+    dofs: &[f64],
+    samples_per_span: usize,
+    clamped_rows: usize,
+    criteria: &Criteria,
+) -> Result<Morphology, ShellError> {
+    let per = samples_per_span.max(1);
+    let mut walls = Vec::with_capacity(tube.walls().len());
+    for (w, wall) in tube.walls().iter().enumerate() {
+        let (pts, [na, nb]) = wall.surface_grid(&tube.wall_dofs(w, dofs), per)?;
+        let skip = (clamped_rows * per).min(nb / 2);
+        let (j0, j1) = (skip, nb - skip);
+        let free = &pts[j0 * na..j1 * na];
+        let rings = j1 - j0;
+        let d = ring_deviations(free, na, rings);
+        let length =
+            wall.mesh().length_a * (rings.saturating_sub(1)) as f64 / (nb - 1).max(1) as f64;
+        walls.push(analyse_field(&d, na, rings, length, w));
+    }
+    let phase = classify(&walls, criteria);
+    Ok(Morphology { walls, phase })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn field(na: usize, nb: usize, f: impl Fn(f64, f64) -> f64) -> Vec<f64> {
+        let mut d = Vec::new();
+        for j in 0..nb {
+            for i in 0..na {
+                d.push(f(2.0 * PI * i as f64 / na as f64, j as f64 / nb as f64));
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn a_helical_ripple_is_phase_two_with_its_wave_number_wavelength_and_hand() {
+        let (na, nb, length) = (48, 60, 300.0);
+        // m = 5 around, 6 waves along, one hand.
+        let d = field(na, nb, |t, s| 0.3 * (5.0 * t + 2.0 * PI * 6.0 * s).cos());
+        let w = analyse_field(&d, na, nb, length, 0);
+        // The sampled peak-to-peak of one ring falls a little short of 2 x 0.3.
+        assert!((w.amplitude_a - 0.3).abs() < 0.005, "{w:?}");
+        assert_eq!(w.wave_number, 5);
+        assert_eq!(w.axial_wavelength_a, Some(50.0));
+        assert!(w.helicity.abs() > 0.99, "{w:?}");
+        assert_eq!(classify(&[w], &Criteria::default()), Phase::Rippling);
+    }
+
+    #[test]
+    fn a_diamond_pattern_is_phase_three_and_a_small_one_phase_one() {
+        let (na, nb, length) = (48, 60, 300.0);
+        // Two families of opposite hand with sharp folds: |cos| ridges, m = 4.
+        let diamond = |a: f64| {
+            move |t: f64, s: f64| {
+                a * ((4.0 * t + 2.0 * PI * 5.0 * s).cos().abs()
+                    + (4.0 * t - 2.0 * PI * 5.0 * s).cos().abs()
+                    - 4.0 / PI)
+            }
+        };
+        let w = analyse_field(&field(na, nb, diamond(0.2)), na, nb, length, 3);
+        println!("{w:?}");
+        assert!(w.helicity.abs() < 0.1, "{w:?}");
+        assert!(w.axial_wavelength_a.is_some());
+        assert_eq!(classify(&[w], &Criteria::default()), Phase::Yoshimura);
+        let small = analyse_field(&field(na, nb, diamond(0.01)), na, nb, length, 3);
+        assert_eq!(classify(&[small], &Criteria::default()), Phase::Uniform);
+    }
+
+    #[test]
+    fn ring_deviations_ignore_a_bent_axis_and_an_offset() {
+        // Circles of radius 5 whose centres follow an arc and whose planes turn with it:
+        // no deviation.
+        let (na, nb) = (32, 20);
+        let mut pts = Vec::new();
+        for j in 0..nb {
+            let a = 0.02 * j as f64;
+            let centre = Vec3::new(100.0 * (1.0 - a.cos()), 3.0, 100.0 * a.sin());
+            let (ex, ez) = (Vec3::new(a.cos(), 0.0, -a.sin()), Vec3::y());
+            for i in 0..na {
+                let t = 2.0 * PI * i as f64 / na as f64;
+                pts.push(centre + (ex * t.cos() + ez * t.sin()) * 5.0);
+            }
+        }
+        let d = ring_deviations(&pts, na, nb);
+        assert!(d.iter().all(|x| x.abs() < 1e-12));
+    }
+}
