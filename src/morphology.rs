@@ -136,13 +136,20 @@ pub fn analyse_field(
     let qmax = (nb / 2) as i64;
     let mmax = na / 2;
     let tau = 2.0 * std::f64::consts::PI;
+    // Twiddle tables: e^{-i 2 pi k / n} for the two directions.
+    let twiddles = |n: usize| -> Vec<(f64, f64)> {
+        (0..n)
+            .map(|k| (tau * k as f64 / n as f64).sin_cos())
+            .collect()
+    };
+    let (wa, wb) = (twiddles(na), twiddles(nb));
     let around: Vec<Vec<(f64, f64)>> = (0..nb)
         .map(|j| {
             (0..=mmax)
                 .map(|m| {
                     let (mut re, mut im) = (0.0, 0.0);
                     for i in 0..na {
-                        let (sn, cs) = (tau * (m * i) as f64 / na as f64).sin_cos();
+                        let (sn, cs) = wa[(m * i) % na];
                         let v = d[j * na + i] * window[j];
                         re += v * cs;
                         im -= v * sn;
@@ -158,7 +165,7 @@ pub fn analyse_field(
         for q in -qmax..=qmax {
             let (mut re, mut im) = (0.0, 0.0);
             for (j, a) in around.iter().enumerate() {
-                let (sn, cs) = (tau * (q * j as i64) as f64 / nb as f64).sin_cos();
+                let (sn, cs) = wb[(q * j as i64).rem_euclid(nb as i64) as usize];
                 // (a.0 + i a.1) (cs - i sn)
                 re += a[m].0 * cs + a[m].1 * sn;
                 im += a[m].1 * cs - a[m].0 * sn;
