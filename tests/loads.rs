@@ -101,7 +101,14 @@ fn exact_tube_torsional_rigidity_is_converged_in_its_step_and_near_the_flat_form
         / cntqc::units::N_PER_M_PER_EV_PER_A2
         / (2.0 * (1.0 + moduli.poisson));
     let mut previous = f64::INFINITY;
-    for n in [5, 10, 20, 40, 80] {
+    // Measured excesses over the flat formula (README), asserted to 0.5 points.
+    for (n, measured) in [
+        (5, 0.5895),
+        (10, 0.2792),
+        (20, 0.0864),
+        (40, 0.0229),
+        (80, 0.0058),
+    ] {
         let chir = Chirality::new(n, n);
         let t = relax_tube(rebo, *a0, chir).unwrap();
         let gj = exact_tube_torsion(rebo, *a0, chir, &t, EXACT_SHEAR_STEP).unwrap();
@@ -119,6 +126,10 @@ fn exact_tube_torsional_rigidity_is_converged_in_its_step_and_near_the_flat_form
         // against +12 %); the excess falls with the radius and is below 1 % at (80,80).
         let excess = gj / flat - 1.0;
         assert!(excess > 0.0 && excess < previous, "({n},{n}): {excess}");
+        assert!(
+            (excess - measured).abs() < 0.005,
+            "({n},{n}): {excess} vs {measured}"
+        );
         previous = excess;
     }
     assert!(previous < 0.01, "(80,80): {previous}");
@@ -164,7 +175,14 @@ fn prebuckling_rigidity(
             "{label} {kind:?} {:.3e}: reaction {:.6e}, bottom {:.6e}, imbalance {imbalance:.1e}, mid load {:.6e}, {} it",
             rec.load, rec.reaction, rec.reaction_bottom, rec.mid_load, rec.iterations
         );
-        assert!(rec.converged && imbalance < 2e-3, "{imbalance}");
+        // Measured: torsion up to 6.2e-4 (the residual torque of the stopping test), bending
+        // 8e-10.
+        let bound = if kind == LoadKind::Torsion {
+            2e-3
+        } else {
+            1e-8
+        };
+        assert!(rec.converged && imbalance < bound, "{imbalance}");
     }
     let (k, km) = (sm.initial_rigidity.unwrap(), sm.mid_rigidity.unwrap());
     println!(
