@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from fixture_files import FIXTURE_DIR, load, needs_lmp
 
 from cntqc_calib import fixtures
 from cntqc_calib.fixtures.common import stress_2d, write_json_atomic
@@ -21,19 +21,12 @@ from cntqc_calib.fixtures.geometry import (
 )
 from cntqc_calib.fixtures.sheet import pk2_from_cauchy
 
-FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
 CUTOFFS = ("mtb-g2", "stock")
 A0 = 1.4203901072790264
 PROVENANCE_KEYS = {
     "lammps_version", "potential_sha256", "potential_source_sha256", "cutoff", "date",
     "generator_command", "decks", "minimiser",
 }
-
-
-def load(name: str) -> dict:
-    path = FIXTURE_DIR / name
-    assert path.is_file(), f"missing fixture {path}; regenerate with `make fixtures`"
-    return json.loads(path.read_text())
 
 
 def periodic_box(sheet, F=np.eye(2)):
@@ -321,17 +314,7 @@ def test_readme_states_the_conventions():
 # ---- reproducibility against LAMMPS (skipped without it)
 
 
-def _lmp_available() -> bool:
-    try:
-        from cntqc_calib.lammps import lammps_info
-
-        lammps_info()
-        return True
-    except Exception:
-        return False
-
-
-@pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with pair_style rebo not found")
+@needs_lmp
 def test_sheet_relaxation_reproduces_fixture(tmp_path):
     from cntqc_calib.fixtures.common import Context
     from cntqc_calib.fixtures.sheet import sheet_fixture

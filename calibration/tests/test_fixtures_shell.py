@@ -4,12 +4,12 @@ inter-wall law and its table: test_vdw_table.py."""
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fixture_files import load, needs_lmp
 
 from cntqc_calib import fixtures
 from cntqc_calib.fixtures.compression import (
@@ -19,14 +19,7 @@ from cntqc_calib.fixtures.geometry import read_dump_series
 from cntqc_calib.fixtures.multiwall import coaxial_tube
 from cntqc_calib.lammps_log import TruncatedLog
 
-FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
 A0 = 1.4203901072790264
-
-
-def load(name: str) -> dict:
-    path = FIXTURE_DIR / name
-    assert path.is_file(), f"missing fixture {path}; regenerate with `make fixtures`"
-    return json.loads(path.read_text())
 
 
 # ---- building
@@ -91,19 +84,6 @@ def test_makefile_generates_the_default_set():
 
 
 # ---- short real LAMMPS runs (skipped without LAMMPS)
-
-
-def _lmp_available() -> bool:
-    try:
-        from cntqc_calib.lammps import lammps_info
-
-        lammps_info()
-        return True
-    except Exception:
-        return False
-
-
-needs_lmp = pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with rebo not found")
 
 
 @pytest.fixture(scope="module")

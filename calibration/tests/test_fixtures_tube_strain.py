@@ -3,11 +3,10 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import pytest
+from fixture_files import load, needs_lmp
 
 from cntqc_calib import fixtures
 from cntqc_calib.fixtures.geometry import atoms_per_period
@@ -16,7 +15,6 @@ from cntqc_calib.fixtures.tube_strain import (
     secant_stiffness, stiffness_table, symmetric_steps,
 )
 
-FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
 NAME = "tube_strain_mtb-g2.json"
 EV_PER_A2_TO_N_PER_M = 16.02176634
 
@@ -36,12 +34,6 @@ SHEET_KEYS = {
     "axis", "pull", "lateral", "area_per_atom_a2", "energy_per_atom_ev",
     "modulus_extrapolated_n_per_m", "central_differences", "states",
 }
-
-
-def load(name: str) -> dict:
-    path = FIXTURE_DIR / name
-    assert path.is_file(), f"missing fixture {path}; regenerate with `make fixtures`"
-    return json.loads(path.read_text())
 
 
 # ---- pure helpers
@@ -178,19 +170,6 @@ def test_stiffness_approaches_the_flat_sheet_for_large_radii():
 
 
 # ---- a tiny run through LAMMPS (skipped without it)
-
-
-def _lmp_available() -> bool:
-    try:
-        from cntqc_calib.lammps import lammps_info
-
-        lammps_info()
-        return True
-    except Exception:
-        return False
-
-
-needs_lmp = pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with pair_style rebo not found")
 
 
 @needs_lmp

@@ -4,12 +4,11 @@ through the real `lmp` (a few seconds)."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from fixture_files import load, needs_lmp
 
 from cntqc_calib import fixtures
 from cntqc_calib.fixtures.geometry import atoms_per_period, ideal_period, radius_stats
@@ -20,7 +19,6 @@ from cntqc_calib.fixtures.tube_twist import (
 )
 from cntqc_calib.fixtures.tubes import build_tube
 
-FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "lammps"
 NAME = "tube_twist_mtb-g2.json"
 A0 = 1.4203901072790264
 EV_PER_A2_TO_N_PER_M = 16.02176634
@@ -44,12 +42,6 @@ PROBE_KEYS = {
     "displacement_std_a", "seed", "max_iterations", "iterations", "energy_per_atom_perturbed_ev",
     "energy_change_per_atom_ev", "pe_atom_spread_ev", "radius_std_a", "fmax_ev_per_a", "stable",
 }
-
-
-def load(name: str) -> dict:
-    path = FIXTURE_DIR / name
-    assert path.is_file(), f"missing fixture {path}; regenerate with `make fixtures`"
-    return json.loads(path.read_text())
 
 
 # ---- the twist geometry (no LAMMPS)
@@ -321,19 +313,6 @@ def test_rigidity_approaches_the_flat_sheet_for_large_radii():
 
 
 # ---- a tiny run through LAMMPS (skipped without it)
-
-
-def _lmp_available() -> bool:
-    try:
-        from cntqc_calib.lammps import lammps_info
-
-        lammps_info()
-        return True
-    except Exception:
-        return False
-
-
-needs_lmp = pytest.mark.skipif(not _lmp_available(), reason="LAMMPS `lmp` with pair_style rebo not found")
 
 
 @needs_lmp
