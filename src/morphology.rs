@@ -86,6 +86,13 @@ pub struct Morphology {
     pub phase: Phase,
 }
 
+impl Morphology {
+    /// The largest ripple amplitude over the walls (A).
+    pub fn max_amplitude_a(&self) -> f64 {
+        self.walls.iter().map(|w| w.amplitude_a).fold(0.0, f64::max)
+    }
+}
+
 /// The deviation field of a grid of `na` points around by `nb` rings (column-fastest):
 /// ring-local radial deviations d_ij.
 pub fn ring_deviations(points: &[Vec3], na: usize, nb: usize) -> Vec<f64> {

@@ -79,7 +79,7 @@ pub fn frame(
                 "ripple_amplitude_max_a".into(),
                 morphology
                     .iter()
-                    .map(|m| m.walls.iter().map(|w| w.amplitude_a).fold(0.0, f64::max))
+                    .map(Morphology::max_amplitude_a)
                     .collect::<Vec<f64>>(),
             ),
         ],
@@ -95,58 +95,34 @@ pub fn morphology_frame(
     records: &[StepRecord],
     morphology: &[Morphology],
 ) -> Result<DataFrame, OutputError> {
-    let rows: Vec<(&StepRecord, &WallMorphology)> = records
+    type Row<'a> = (&'a StepRecord, &'a WallMorphology);
+    let rows: Vec<Row> = records
         .iter()
         .zip(morphology)
         .flat_map(|(r, m)| m.walls.iter().map(move |w| (r, w)))
         .collect();
+    let col_f = |name: &str, f: &dyn Fn(&Row) -> f64| {
+        Column::new(name.into(), rows.iter().map(f).collect::<Vec<f64>>())
+    };
+    let col_u = |name: &str, f: &dyn Fn(&Row) -> u64| {
+        Column::new(name.into(), rows.iter().map(f).collect::<Vec<u64>>())
+    };
     let df = DataFrame::new(
         rows.len(),
         vec![
-            Column::new(
-                "step".into(),
-                rows.iter()
-                    .map(|(r, _)| r.step as u64)
-                    .collect::<Vec<u64>>(),
-            ),
-            Column::new(
-                "load".into(),
-                rows.iter().map(|(r, _)| r.load).collect::<Vec<f64>>(),
-            ),
-            Column::new(
-                "wall".into(),
-                rows.iter()
-                    .map(|(_, w)| w.wall as u64)
-                    .collect::<Vec<u64>>(),
-            ),
-            Column::new(
-                "amplitude_a".into(),
-                rows.iter()
-                    .map(|(_, w)| w.amplitude_a)
-                    .collect::<Vec<f64>>(),
-            ),
-            Column::new(
-                "rms_deviation_a".into(),
-                rows.iter()
-                    .map(|(_, w)| w.rms_deviation_a)
-                    .collect::<Vec<f64>>(),
-            ),
-            Column::new(
-                "wave_number".into(),
-                rows.iter()
-                    .map(|(_, w)| w.wave_number as u64)
-                    .collect::<Vec<u64>>(),
-            ),
+            col_u("step", &|(r, _)| r.step as u64),
+            col_f("load", &|(r, _)| r.load),
+            col_u("wall", &|(_, w)| w.wall as u64),
+            col_f("amplitude_a", &|(_, w)| w.amplitude_a),
+            col_f("rms_deviation_a", &|(_, w)| w.rms_deviation_a),
+            col_u("wave_number", &|(_, w)| w.wave_number as u64),
             Column::new(
                 "axial_wavelength_a".into(),
                 rows.iter()
                     .map(|(_, w)| w.axial_wavelength_a)
                     .collect::<Vec<Option<f64>>>(),
             ),
-            Column::new(
-                "helicity".into(),
-                rows.iter().map(|(_, w)| w.helicity).collect::<Vec<f64>>(),
-            ),
+            col_f("helicity", &|(_, w)| w.helicity),
         ],
     )?;
     Ok(df)

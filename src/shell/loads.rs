@@ -81,6 +81,22 @@ impl LoadKind {
             Self::Torsion | Self::Bending => "eV*A",
         }
     }
+    /// The load parameter described in full, for provenance.
+    pub fn load_description(self) -> &'static str {
+        match self {
+            Self::Compression => "axial strain Delta / L0 (compression positive)",
+            Self::Torsion => "twist per length (rad/A) of the top grip against the bottom",
+            Self::Bending => "curvature of the axis (1/A), ends turned by +-curvature L0 / 2",
+        }
+    }
+    /// The generalised force described in full, for provenance.
+    pub fn reaction_description(self) -> &'static str {
+        match self {
+            Self::Compression => "eV/A (axial force on the moving grip, positive in compression)",
+            Self::Torsion => "eV/rad (torque on the turned grip, along the twist)",
+            Self::Bending => "eV/rad (bending moment, dE/d(relative end rotation))",
+        }
+    }
 }
 
 /// A rigid motion x = a + R (X - o) of a grip's reference positions X, with its rate of

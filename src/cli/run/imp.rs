@@ -153,11 +153,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 r.reaction,
                 kind.reaction_unit(),
                 morphology.phase.roman(),
-                morphology
-                    .walls
-                    .iter()
-                    .map(|w| w.amplitude_a)
-                    .fold(0.0, f64::max),
+                morphology.max_amplitude_a(),
                 r.iterations,
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
@@ -310,8 +306,8 @@ fn provenance(
         })),
         "mesh": { "walls": walls, "dofs": tube.dof_count() },
         "units": {
-            "length": "A", "energy": "eV", "load": kind_load_label(scene),
-            "reaction": kind_reaction_label(scene),
+            "length": "A", "energy": "eV", "load": scene.loading.kind().load_description(),
+            "reaction": scene.loading.kind().reaction_description(),
             "energies": "relative to the relaxed unloaded state",
         },
         "reference_energy_ev": result.run.reference,
@@ -423,20 +419,4 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         1e3 * s.seconds_per_evaluation
     ));
     t
-}
-
-fn kind_load_label(scene: &Scene) -> &'static str {
-    match scene.loading.kind() {
-        LoadKind::Compression => "axial strain Delta / L0 (compression positive)",
-        LoadKind::Torsion => "twist per length (rad/A) of the top grip against the bottom",
-        LoadKind::Bending => "curvature of the axis (1/A), ends turned by +-curvature L0 / 2",
-    }
-}
-
-fn kind_reaction_label(scene: &Scene) -> &'static str {
-    match scene.loading.kind() {
-        LoadKind::Compression => "eV/A (axial force on the moving grip, positive in compression)",
-        LoadKind::Torsion => "eV/rad (torque on the turned grip, along the twist)",
-        LoadKind::Bending => "eV/rad (bending moment, dE/d(relative end rotation))",
-    }
 }
