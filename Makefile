@@ -3,6 +3,7 @@
 #   make calibrate   stage one (ASE + LAMMPS) and stage two (fit) for every bridge type
 #   make validate    the paper's Fig. 4: LAMMPS against the shell solver (validation/fig4/)
 #   make run         run a scene with the shell solver (SCENE=scenes/dwcnt_compression.json)
+#   make sweep       a bridge type x density x load sweep (SWEEP=sweeps/reduced.json): runs, report
 #   make test        the whole test suite (Rust + Python)
 #   make setup       Python virtual environment (pinned ASE, LAMMPS) and the Rust build
 #
@@ -25,8 +26,11 @@ export CNTQC_VENV := $(VENV)
 export PYTHONPATH := $(CURDIR)/calibration
 
 SCENE ?= scenes/dwcnt_compression.json
+SWEEP ?= sweeps/reduced.json
+SWEEP_DIR = $(basename $(SWEEP))
+SWEEP_JOBS ?= $(JOBS)
 
-.PHONY: setup venv build calibrate fit table run test test-rust test-physics test-python \
+.PHONY: setup venv build calibrate fit table run sweep sweep-plan test test-rust test-physics test-python \
         fixtures bench bench-rust validate stress fmt lint clean
 
 setup: venv build
@@ -63,6 +67,16 @@ table: build
 # Run a scene with the shell solver: runs/<scene file name>/ (replaced if present).
 run: setup
 	$(CNTQC) run $(SCENE) --out runs/$(basename $(notdir $(SCENE))) --force
+
+# A sweep (README, src/sweep): the case scenes, then every case not yet done (by content key),
+# SWEEP_JOBS at a time with one solver thread each, then $(SWEEP_DIR)/report/ (also after a
+# failed case). The same plan runs on a Slurm cluster: sbatch $(SWEEP_DIR)/sweep.sbatch.
+sweep: sweep-plan
+	$(MAKE) -f $(SWEEP_DIR)/Makefile -k -j $(SWEEP_JOBS) CNTQC=$(CNTQC) all; s=$$?; \
+	  $(CNTQC) sweep report $(SWEEP_DIR) && exit $$s
+
+sweep-plan: setup
+	$(CNTQC) sweep plan $(SWEEP) --out $(SWEEP_DIR)
 
 test: test-rust test-python
 

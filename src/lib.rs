@@ -22,4 +22,5 @@ pub mod potential;
 pub mod scene;
 pub mod shell;
 pub mod stress;
+pub mod sweep;
 pub mod units;

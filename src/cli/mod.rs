@@ -9,6 +9,7 @@ mod fit;
 mod material;
 mod run;
 mod stress;
+mod sweep;
 mod table;
 
 #[derive(Parser)]
@@ -34,6 +35,8 @@ enum Command {
     Run(run::Args),
     /// The seeded, randomised stress suite: every solve must end converged or with a typed reason.
     Stress(stress::Args),
+    /// Bridge type x density x load sweeps: plan (scenes, Makefile, Slurm script), case, report.
+    Sweep(sweep::Args),
 }
 
 /// The staging directory of an output directory `out`: `out.partial` beside it (`runs/x/`
@@ -77,6 +80,7 @@ pub fn main() -> ExitCode {
         Command::Table(a) => table::run(a),
         Command::Run(a) => run::run(a),
         Command::Stress(a) => stress::run(a),
+        Command::Sweep(a) => sweep::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

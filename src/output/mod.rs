@@ -11,6 +11,7 @@ pub mod md;
 pub mod plots;
 pub mod run_plot;
 pub mod steps;
+pub mod sweep;
 pub mod table;
 pub mod tex;
 pub mod vtu;

@@ -52,6 +52,14 @@ pub enum LoadKind {
 }
 
 impl LoadKind {
+    /// The scene's `loading.kind` identifier.
+    pub fn id(self) -> &'static str {
+        match self {
+            Self::Compression => "compression",
+            Self::Torsion => "torsion",
+            Self::Bending => "bending",
+        }
+    }
     /// Name and unit of the load parameter, for tables and plots.
     pub fn load_label(self) -> &'static str {
         match self {
