@@ -1,7 +1,7 @@
 //! `cntqc sweep` end to end on a tiny DWCNT: the plan (cases, scenes, keys), the generated
 //! Makefile run with `make -j 2`, resuming (done cases skipped, a changed scene rerun, a run
 //! of the same physics under another name adopted), the Slurm script's dry run, the report,
-//! the errors for bad sweep files, and the committed scenes of `sweeps/reduced.json`.
+//! the errors for bad sweep files, and the committed case scenes of every sweep in `sweeps/`.
 #![cfg(feature = "tables")]
 
 mod common;
@@ -413,37 +413,56 @@ fn bad_sweep_files_name_the_field() {
     assert!(e.contains("the plan was made in"), "{e}");
 }
 
-/// The committed case scenes of the reduced sweep are what `cntqc sweep plan` makes of
-/// `sweeps/reduced.json` today.
+/// The committed case scenes of every sweep file in `sweeps/` are what `cntqc sweep plan`
+/// makes of it today.
 #[test]
-fn the_committed_reduced_sweep_scenes_are_current() {
+fn the_committed_sweep_scenes_are_current() {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = TempDir::new("sweep-reduced");
-    let o = Command::new(BIN)
-        .args(["sweep", "plan"])
-        .arg(repo.join("sweeps/reduced.json"))
-        .args(["--out", "reduced"])
-        .env(
-            "CNTQC_BRIDGE_PARAMS",
-            repo.join("calibration/bridge_params.json"),
-        )
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
-    ok(&o);
-    let committed = repo.join("sweeps/reduced/scenes");
-    let mut names: Vec<_> = std::fs::read_dir(&committed)
+    let mut specs: Vec<_> = std::fs::read_dir(repo.join("sweeps"))
         .unwrap()
-        .map(|e| e.unwrap().file_name())
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
         .collect();
-    names.sort();
-    assert_eq!(names.len(), 6);
-    for n in names {
-        let fresh = std::fs::read_to_string(dir.path().join("reduced/scenes").join(&n)).unwrap();
-        let kept = std::fs::read_to_string(committed.join(&n)).unwrap();
-        assert_eq!(
-            fresh, kept,
-            "{n:?}: run `make sweep-plan` and commit sweeps/reduced/scenes"
-        );
+    specs.sort();
+    assert!(
+        specs.len() >= 2,
+        "sweeps/ holds the reduced and the bending sweep"
+    );
+    for spec in specs {
+        let name = spec.file_stem().unwrap().to_string_lossy().into_owned();
+        let dir = TempDir::new(&format!("sweep-committed-{name}"));
+        let o = Command::new(BIN)
+            .args(["sweep", "plan"])
+            .arg(&spec)
+            .args(["--out", "planned"])
+            .env(
+                "CNTQC_BRIDGE_PARAMS",
+                repo.join("calibration/bridge_params.json"),
+            )
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        ok(&o);
+        let committed = repo.join("sweeps").join(&name).join("scenes");
+        let mut names: Vec<_> = std::fs::read_dir(&committed)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        names.sort();
+        let mut fresh_names: Vec<_> = std::fs::read_dir(dir.path().join("planned/scenes"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        fresh_names.sort();
+        assert_eq!(names, fresh_names, "{name}: the case scenes");
+        for n in names {
+            let fresh =
+                std::fs::read_to_string(dir.path().join("planned/scenes").join(&n)).unwrap();
+            let kept = std::fs::read_to_string(committed.join(&n)).unwrap();
+            assert_eq!(
+                fresh, kept,
+                "{name}/{n:?}: run `make sweep-plan SWEEP=sweeps/{name}.json` and commit sweeps/{name}/scenes"
+            );
+        }
     }
 }

@@ -10,6 +10,7 @@
 
 pub mod bridge;
 pub mod bspline;
+pub mod contact;
 pub mod loading;
 pub mod loads;
 pub mod plbfgs;
