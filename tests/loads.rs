@@ -165,6 +165,7 @@ fn prebuckling_rigidity(
             max_strain: max_load,
             steps: 3,
         },
+        LoadKind::FourPointBending => unreachable!("tests/four_point.rs"),
     };
     s.imperfection = None;
     let r = run(&s, path);

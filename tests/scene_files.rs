@@ -106,6 +106,26 @@ fn bad_scenes_name_the_file_and_the_field() {
         ),
         (
             "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"four_point_bending\", \"support_span_a\": 20.0, \"load_span_a\": 10.0, \"max_deflection_a\": 1.0",
+            &["`loading.support_span_a` = 20", "0 < support_span_a < length_a = 20"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"four_point_bending\", \"support_span_a\": 16.0, \"load_span_a\": 16.0, \"max_deflection_a\": 1.0",
+            &["`loading.load_span_a` = 16", "between the supports"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"four_point_bending\", \"support_span_a\": 16.0, \"load_span_a\": 8.0, \"max_deflection_a\": 5.0",
+            &["`loading.max_deflection_a` = 5", "the lever"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"kind\": \"four_point_bending\", \"support_span_a\": 16.0, \"load_span_a\": 8.0, \"max_deflection_a\": 1.0, \"roller\": [0, 0]",
+            &["`loading.roller` = [0, 0]", "n >= m >= 0"],
+        ),
+        (
+            "\"kind\": \"compression\", \"max_strain\": 0.01",
             "\"kind\": \"bending\", \"max_curvature_per_a\": 0.2",
             &[
                 "`loading.max_curvature_per_a` = 0.2",

@@ -159,7 +159,7 @@ fn the_roller_rests_where_the_point_kernel_vanishes_and_the_energy_converges_wit
     let walls = [w];
     let e = |gap: f64| {
         rollers(r, gap)
-            .evaluate(&walls, &[x.clone()], 0.0, None)
+            .evaluate(&walls, std::slice::from_ref(&x), 0.0, None)
             .energy
     };
     let gaps: Vec<f64> = (0..=30).map(|i| 2.8 + 0.01 * i as f64).collect();

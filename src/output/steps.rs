@@ -26,7 +26,7 @@ pub fn frame(
     let (si_name, si_factor) = match kind {
         LoadKind::Compression => ("reaction_nn", NN_PER_EV_PER_A),
         LoadKind::Torsion => ("torque_nn_nm", NN_NM_PER_EV),
-        LoadKind::Bending => ("moment_nn_nm", NN_NM_PER_EV),
+        LoadKind::Bending | LoadKind::FourPointBending => ("moment_nn_nm", NN_NM_PER_EV),
     };
     let col_f = |name: &str, f: &dyn Fn(&StepRecord) -> f64| {
         Column::new(name.into(), records.iter().map(f).collect::<Vec<f64>>())
@@ -44,6 +44,7 @@ pub fn frame(
             col_f("energy_intrawall_ev", &|r| r.energy.intrawall_ev),
             col_f("energy_vdw_ev", &|r| r.energy.vdw_ev),
             col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
+            col_f("energy_contact_ev", &|r| r.energy.contact_ev),
             col_f("reaction", &|r| r.reaction),
             col_f(si_name, &|r| r.reaction * si_factor),
             col_f("reaction_bottom", &|r| r.reaction_bottom),

@@ -33,6 +33,7 @@ pub fn paper_load(kind: LoadKind) -> (f64, &'static str) {
         LoadKind::Compression => (100.0, "strain (%)"),
         LoadKind::Torsion => (10.0, "twist per length (rad/nm)"),
         LoadKind::Bending => (10.0, "curvature (1/nm)"),
+        LoadKind::FourPointBending => (10.0, "curvature of the central span (1/nm)"),
     }
 }
 
@@ -41,7 +42,7 @@ fn paper_load_short(kind: LoadKind) -> &'static str {
     match kind {
         LoadKind::Compression => "%",
         LoadKind::Torsion => "rad/nm",
-        LoadKind::Bending => "1/nm",
+        LoadKind::Bending | LoadKind::FourPointBending => "1/nm",
     }
 }
 
@@ -49,7 +50,9 @@ fn paper_load_short(kind: LoadKind) -> &'static str {
 pub fn paper_rigidity(kind: LoadKind) -> (f64, &'static str) {
     match kind {
         LoadKind::Compression => (NN_PER_EV_PER_A, "nN"),
-        LoadKind::Torsion | LoadKind::Bending => (NN_NM2_PER_EV_A, "nN nm^2"),
+        LoadKind::Torsion | LoadKind::Bending | LoadKind::FourPointBending => {
+            (NN_NM2_PER_EV_A, "nN nm^2")
+        }
     }
 }
 
@@ -162,7 +165,12 @@ impl CaseRow {
         row.threads = prov.get("threads").and_then(Value::as_u64);
 
         let steps = read_parquet(&dir.join("steps.parquet"))?;
-        let loads = f64s(&steps, "load")?;
+        // Four-point bending's fits and onsets are against the central span's curvature.
+        let column = match row.kind {
+            Some(k) if k.fits_mid_load() => "load_mid",
+            _ => "load",
+        };
+        let loads = f64s(&steps, column)?;
         let phases = strings(&steps, "phase")?;
         let at = |pred: &dyn Fn(&str) -> bool| {
             loads

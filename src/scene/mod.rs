@@ -263,6 +263,22 @@ pub enum LoadingSpec {
         max_curvature_per_a: f64,
         steps: usize,
     },
+    /// Four-point bending of the free tube by four rigid rollers (`roller` tubes, default
+    /// (10,10)) across it: the support pair `support_span_a` apart below, the loading pair
+    /// `load_span_a` apart above, pressed down to the deflection `max_deflection_a` (A).
+    /// `boundary.clamped_rows` is not used (nothing is clamped).
+    FourPointBending {
+        max_deflection_a: f64,
+        steps: usize,
+        support_span_a: f64,
+        load_span_a: f64,
+        #[serde(default = "default_roller")]
+        roller: [u32; 2],
+    },
+}
+
+fn default_roller() -> [u32; 2] {
+    [10, 10]
 }
 
 impl LoadingSpec {
@@ -271,6 +287,7 @@ impl LoadingSpec {
             Self::Compression { .. } => LoadKind::Compression,
             Self::Torsion { .. } => LoadKind::Torsion,
             Self::Bending { .. } => LoadKind::Bending,
+            Self::FourPointBending { .. } => LoadKind::FourPointBending,
         }
     }
     /// The largest load and the number of steps.
@@ -285,6 +302,11 @@ impl LoadingSpec {
                 max_curvature_per_a,
                 steps,
             } => (max_curvature_per_a, steps),
+            Self::FourPointBending {
+                max_deflection_a,
+                steps,
+                ..
+            } => (max_deflection_a, steps),
         }
     }
 }
@@ -747,6 +769,53 @@ impl Scene {
                         "loading.max_curvature_per_a",
                         max_curvature_per_a.to_string(),
                         &format!("curvature (1/A) must lie in (0, {limit:.3e}]: end rotations of at most 90 degrees (pi / length_a) and a bend radius of at least twice the outer radius"),
+                    );
+                }
+            }
+            LoadingSpec::FourPointBending {
+                max_deflection_a,
+                support_span_a,
+                load_span_a,
+                roller: [n, m],
+                ..
+            } => {
+                if !(support_span_a.is_finite()
+                    && *support_span_a > 0.0
+                    && *support_span_a < self.length_a)
+                {
+                    return bad(
+                        "loading.support_span_a",
+                        support_span_a.to_string(),
+                        &format!(
+                            "the supports must lie on the tube: 0 < support_span_a < length_a = {}",
+                            self.length_a
+                        ),
+                    );
+                }
+                if !(load_span_a.is_finite() && *load_span_a > 0.0 && load_span_a < support_span_a)
+                {
+                    return bad(
+                        "loading.load_span_a",
+                        load_span_a.to_string(),
+                        &format!("the loading rollers must lie between the supports: 0 < load_span_a < support_span_a = {support_span_a}"),
+                    );
+                }
+                let lever = 0.5 * (support_span_a - load_span_a);
+                if !(max_deflection_a.is_finite()
+                    && *max_deflection_a > 0.0
+                    && *max_deflection_a <= lever)
+                {
+                    return bad(
+                        "loading.max_deflection_a",
+                        max_deflection_a.to_string(),
+                        &format!("the deflection (A) must lie in (0, {lever:.1}], the lever (support_span_a - load_span_a) / 2"),
+                    );
+                }
+                if *n == 0 || m > n {
+                    return bad(
+                        "loading.roller",
+                        format!("[{n}, {m}]"),
+                        "a roller chirality (n, m) with n >= m >= 0 and n > 0, e.g. [10, 10]",
                     );
                 }
             }

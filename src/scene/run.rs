@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::fits::{first_drop, initial_rigidity, two_segments, TwoSegments};
-use super::{Scene, SceneError};
+use super::{LoadingSpec, Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
 use crate::material::sheet::{relaxed_bond_length, Sheet};
 use crate::material::tube::{axially_stretched_tube, helical_state, relax_tube, RelaxedTube};
@@ -16,7 +16,7 @@ use crate::math::Vec2;
 use crate::morphology::{analyse, Criteria, Morphology, Phase};
 use crate::potential::Rebo;
 use crate::shell::loading::{relax_free, step_load, LoadError, LoadRun, StepRecord};
-use crate::shell::loads::LoadKind;
+use crate::shell::loads::{four_point_rollers, LoadKind};
 use crate::shell::precond::BENDING_RIGIDITY_EV;
 use crate::shell::{RelaxReport, Tube};
 use crate::units::N_PER_M_PER_EV_PER_A2;
@@ -92,7 +92,9 @@ impl WallReference {
         match kind {
             LoadKind::Compression => (self.stiffness_ev_per_a, self.flat_formula_ev_per_a),
             LoadKind::Torsion => (self.torsional_rigidity_ev_a, self.torsion_flat_formula_ev_a),
-            LoadKind::Bending => (self.bending_rigidity_ev_a, self.bending_flat_formula_ev_a),
+            LoadKind::Bending | LoadKind::FourPointBending => {
+                (self.bending_rigidity_ev_a, self.bending_flat_formula_ev_a)
+            }
         }
     }
 }
@@ -264,7 +266,7 @@ pub fn exact_tube_torsion(
 pub fn initial_window(kind: LoadKind, targets: &[f64], fit: Option<&TwoSegments>) -> f64 {
     match kind {
         LoadKind::Compression => 0.01,
-        LoadKind::Torsion | LoadKind::Bending => {
+        LoadKind::Torsion | LoadKind::Bending | LoadKind::FourPointBending => {
             let end = fit.map_or(targets.last().copied().unwrap_or(0.0), |f| f.critical_load);
             (0.3 * end).max(targets.get(1).copied().unwrap_or(0.0))
         }
@@ -327,6 +329,30 @@ pub fn run_scene(
     let seconds_per_evaluation = t1.elapsed().as_secs_f64() / reps as f64;
     let vdw_pairs = state.list_pairs();
     let relaxed_dofs = dofs.clone();
+    // Four-point bending: the rollers are laid around the relaxed tube.
+    let tube = match &scene.loading {
+        LoadingSpec::FourPointBending {
+            support_span_a,
+            load_span_a,
+            roller: [n, m],
+            ..
+        } => {
+            let lattice = ReferenceLattice::new(a0, Chirality::new(*n, *m));
+            let law = tube.vdw().map(|v| v.law).unwrap_or_default();
+            let rollers = four_point_rollers(
+                &tube,
+                &dofs,
+                *support_span_a,
+                *load_span_a,
+                lattice.circumference() / std::f64::consts::TAU,
+                lattice.area_per_atom(),
+                law,
+            )
+            .map_err(|e| RunError::Load(e.into()))?;
+            tube.with_rollers(rollers)
+        }
+        _ => tube,
+    };
 
     let loads = scene.loads();
     let targets = loads.len();
@@ -371,8 +397,21 @@ pub fn run_scene(
     } else {
         steps.iter().map(|r| r.wall_time_s).sum::<f64>() / steps.len() as f64
     };
-    let fit = two_segments(&run.records, MIN_SOFTENING);
-    let window = initial_window(kind, &loads, fit.as_ref());
+    // Four-point bending fits against the measured curvature of the central span.
+    let records: Vec<StepRecord> = if kind.fits_mid_load() {
+        run.records
+            .iter()
+            .map(|r| StepRecord {
+                load: r.mid_load,
+                ..r.clone()
+            })
+            .collect()
+    } else {
+        run.records.clone()
+    };
+    let fit_loads: Vec<f64> = records[1..].iter().map(|r| r.load).collect();
+    let fit = two_segments(&records, MIN_SOFTENING);
+    let window = initial_window(kind, &fit_loads, fit.as_ref());
     let summary = Summary {
         load_kind: kind,
         units: SummaryUnits {
@@ -380,11 +419,11 @@ pub fn run_scene(
             reaction: kind.reaction_unit(),
             rigidity: kind.rigidity_unit(),
         },
-        initial_rigidity: initial_rigidity(&run.records, window, |r| r.load),
-        mid_rigidity: initial_rigidity(&run.records, window, |r| r.mid_load),
+        initial_rigidity: initial_rigidity(&records, window, |r| r.load),
+        mid_rigidity: initial_rigidity(&records, window, |r| r.mid_load),
         exact_rigidity: walls.iter().map(|w| w.rigidity(kind).0).sum(),
         flat_formula_rigidity: walls.iter().map(|w| w.rigidity(kind).1).sum(),
-        buckling_load: first_drop(&run.records),
+        buckling_load: first_drop(&records),
         rigidity_pre: fit.map(|f| f.rigidity_pre),
         rigidity_post: fit.map(|f| f.rigidity_post),
         critical_load: fit.map(|f| f.critical_load),
@@ -392,8 +431,7 @@ pub fn run_scene(
         two_segment_fit: fit,
         phases: morphology.iter().map(|m| m.phase.roman()).collect(),
         phase_criteria: criteria,
-        first_rippled_load: run
-            .records
+        first_rippled_load: records
             .iter()
             .zip(&morphology)
             .find(|(r, m)| r.converged && m.phase != Phase::Uniform)

@@ -125,6 +125,26 @@ impl RollerSet {
         self.radius_a
     }
 
+    /// The gap at which the point-roller kernel vanishes (A): where a roller laid across a
+    /// wall rests (crossed surfaces touch in a patch whose gap grows quadratically, so the
+    /// contact energy is stationary where Phi_R of the contact gap is zero, the Derjaguin
+    /// approximation; tests/shell_contact.rs checks it on a (10,10) wall to 0.01 A).
+    pub fn rest_gap(&self) -> f64 {
+        let (mut lo, mut hi) = (1.0, self.r_cut);
+        if self.kernel.eval(lo).0 <= 0.0 {
+            return lo;
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.kernel.eval(mid).0 > 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// (h, u) of point `x` against roller axis (c, a): gap and unit vector axis -> x.
     fn gap(&self, x: Vec3, c: Vec3, a: Vec3) -> Option<(f64, Vec3)> {
         let r = x - c;

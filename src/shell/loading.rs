@@ -266,14 +266,10 @@ fn measure(
     lambda: f64,
 ) -> Result<(EnergyParts, [f64; 2]), LoadError> {
     let mut grad = vec![0.0; dofs.len()];
+    state.body_load = lambda;
     let parts = tube.energy_gradient(dofs, state, &mut grad)?;
-    Ok((
-        parts,
-        [
-            load.reaction(&grad, lambda),
-            load.reaction_bottom(&grad, lambda),
-        ],
-    ))
+    let contact = tube.contact(dofs, state);
+    Ok((parts, load.reactions(&grad, lambda, contact.as_ref())))
 }
 
 /// What a load-stepping run returns: the records, and whether it completed every scene
@@ -348,6 +344,8 @@ pub fn step_load(
                 lambda + increment
             };
             let start = Instant::now();
+            // The rigid rollers (if any) stand at the trial load for the whole attempt.
+            state.body_load = next;
             let mut trial = dofs.clone();
             load.predict(&mut trial, lambda, next);
             let mut predictor_evaluations = 0;

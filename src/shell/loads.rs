@@ -12,6 +12,7 @@
 //! | compression | axial strain Delta / L0 | top translated by -lambda L0 e_z | axial force F (eV/A) |
 //! | torsion | twist per length (rad/A) | top turned about the axis by lambda L0 | torque T (eV/rad) |
 //! | bending | curvature of the axis (1/A) | each end turned by lambda s_end about e_y and carried along the arc of the axis | moment M (eV/rad) |
+//! | four-point bending | deflection of the loading rollers (A) | none: rigid rollers ([`super::contact`]) press the free tube | moment M = P a / 2 between the loading rollers (eV) |
 //!
 //! The generalised force is in every case (dE/dlambda) / L0 at fixed free DOFs, the work
 //! conjugate of the end displacement Delta = lambda L0, end rotation phi = lambda L0 or
@@ -23,8 +24,23 @@
 //! s = z - z_m from the middle of the grips) is turned by alpha = lambda s about the centre of
 //! curvature (1/lambda, ., z_m), so the axis becomes a circular arc of its own length in the
 //! x-z plane. The formulas are written in forms that stay exact as lambda -> 0.
+//!
+//! Four-point bending (the paper's mode, PHYSICS.md section 6) holds no rows: two support
+//! rollers below the tube, `support_span` apart, stay put, and two loading rollers above
+//! it, `load_span` apart, move down (-e_x) by lambda; all four lie across the tube (axes
+//! along e_y) and touch it through the homogenised Lennard-Jones law
+//! ([`four_point_rollers`]). P = dE/dlambda is the total force on the loading rollers and
+//! M = P a / 2, a = (support_span - load_span) / 2, the constant moment between them; the
+//! curvature of that central span is measured from the wall rows' centroids
+//! ([`Load::mid_load`]), and the rigidity EI is dM/d(that curvature). The tube's free rigid
+//! motions that the rollers do not resist are removed by symmetry conditions: every wall's
+//! control point on the loaded side (+x) of its middle row keeps y and z (the bending plane
+//! y = 0 and the mid-plane are planes of symmetry), and the outer wall's at its second row
+//! keeps y (no turn about e_x).
 
+use super::contact::{ContactError, ContactForces, Roller, RollerSet};
 use super::tube::Tube;
+use super::vdw::LennardJones;
 use super::wall::AxialEnds;
 use crate::math::{Mat3, Vec3};
 
@@ -40,6 +56,18 @@ pub enum GripError {
     },
     #[error("clamped rows must be at least 1")]
     NoClamp,
+    #[error(
+        "four-point bending needs the tube's rollers (Tube::with_rollers, four_point_rollers)"
+    )]
+    NoRollers,
+    #[error("four-point bending: {0}")]
+    Rollers(String),
+}
+
+impl From<ContactError> for GripError {
+    fn from(e: ContactError) -> Self {
+        Self::Rollers(e.to_string())
+    }
 }
 
 /// What a load does to the grips.
@@ -49,6 +77,7 @@ pub enum LoadKind {
     Compression,
     Torsion,
     Bending,
+    FourPointBending,
 }
 
 impl LoadKind {
@@ -58,7 +87,14 @@ impl LoadKind {
             Self::Compression => "compression",
             Self::Torsion => "torsion",
             Self::Bending => "bending",
+            Self::FourPointBending => "four_point_bending",
         }
+    }
+    /// Whether rigidities and critical loads are fitted against the middle-span load
+    /// ([`Load::mid_load`], the curvature between the loading rollers) instead of the
+    /// load parameter (the rollers' deflection).
+    pub fn fits_mid_load(self) -> bool {
+        matches!(self, Self::FourPointBending)
     }
     /// Name and unit of the load parameter, for tables and plots.
     pub fn load_label(self) -> &'static str {
@@ -66,6 +102,7 @@ impl LoadKind {
             Self::Compression => "axial strain",
             Self::Torsion => "twist per length (rad/A)",
             Self::Bending => "curvature (1/A)",
+            Self::FourPointBending => "deflection of the loading rollers (A)",
         }
     }
     /// Name and unit of the generalised force.
@@ -74,19 +111,20 @@ impl LoadKind {
             Self::Compression => "axial force (eV/A)",
             Self::Torsion => "torque (eV/rad)",
             Self::Bending => "bending moment (eV/rad)",
+            Self::FourPointBending => "bending moment between the loading rollers (eV)",
         }
     }
     /// Unit of the generalised force and of the rigidity (its slope against the load).
     pub fn reaction_unit(self) -> &'static str {
         match self {
             Self::Compression => "eV/A",
-            Self::Torsion | Self::Bending => "eV",
+            Self::Torsion | Self::Bending | Self::FourPointBending => "eV",
         }
     }
     pub fn rigidity_unit(self) -> &'static str {
         match self {
             Self::Compression => "eV/A",
-            Self::Torsion | Self::Bending => "eV*A",
+            Self::Torsion | Self::Bending | Self::FourPointBending => "eV*A",
         }
     }
     /// The load parameter described in full, for provenance.
@@ -95,6 +133,7 @@ impl LoadKind {
             Self::Compression => "axial strain Delta / L0 (compression positive)",
             Self::Torsion => "twist per length (rad/A) of the top grip against the bottom",
             Self::Bending => "curvature of the axis (1/A), ends turned by +-curvature L0 / 2",
+            Self::FourPointBending => "deflection (A) of the two loading rollers towards the tube (-x), the support rollers held; fits against the curvature of the span between the loading rollers (1/A, load_mid)",
         }
     }
     /// The generalised force described in full, for provenance.
@@ -103,6 +142,7 @@ impl LoadKind {
             Self::Compression => "eV/A (axial force on the moving grip, positive in compression)",
             Self::Torsion => "eV/rad (torque on the turned grip, along the twist)",
             Self::Bending => "eV/rad (bending moment, dE/d(relative end rotation))",
+            Self::FourPointBending => "eV (bending moment P a / 2 between the loading rollers; P = dE/d(deflection), the total force on them, a = (support span - load span) / 2)",
         }
     }
 }
@@ -240,6 +280,100 @@ pub struct Load {
     quarter_nodes: [Vec<usize>; 2],
     quarter_ref: [Vec<Vec3>; 2],
     mid_length: f64,
+    /// The geometry of four-point bending (`None` for the grip loads).
+    four_point: Option<FourPoint>,
+}
+
+/// What four-point bending needs beyond the generic load.
+#[derive(Debug, Clone)]
+struct FourPoint {
+    /// a = (support span - load span) / 2 (A): the lever of each loading roller's force
+    /// about the nearer support.
+    lever: f64,
+    z_mid: f64,
+    half_support: f64,
+    half_load: f64,
+    /// Indices of the support (held) rollers in the tube's set.
+    support: Vec<usize>,
+    /// First DOF of the nodes of each control row (per wall) within the central 80 % of
+    /// the span between the loading rollers.
+    central_rows: Vec<Vec<usize>>,
+}
+
+/// The deflection shape of a simply supported Euler-Bernoulli beam under two equal loads,
+/// at distance `zeta` from the middle: 1 under the loads, 0 at the supports (half spans
+/// `b` and `c`, lever a = b - c), continued linearly beyond the supports.
+fn four_point_shape(zeta: f64, b: f64, c: f64) -> f64 {
+    let span = 2.0 * b;
+    let a = b - c;
+    let x = b - zeta.abs();
+    let w = if x < 0.0 {
+        x * (3.0 * a * span - 3.0 * a * a)
+    } else if x <= a {
+        x * (3.0 * a * span - 3.0 * a * a - x * x)
+    } else {
+        a * (3.0 * span * x - 3.0 * x * x - a * a)
+    };
+    w / (a * a * (3.0 * span - 4.0 * a))
+}
+
+/// The four rollers of four-point bending around the relaxed tube `dofs`: support rollers
+/// `support_span_a` apart below it (-x), loading rollers `load_span_a` apart above it,
+/// centred on the outer wall's middle, axes along e_y, each at the rest gap of the
+/// roller-wall contact ([`RollerSet::rest_gap`]) from the outer wall; the loading rollers
+/// move by -e_x per unit load.
+pub fn four_point_rollers(
+    tube: &Tube,
+    dofs: &[f64],
+    support_span_a: f64,
+    load_span_a: f64,
+    radius_a: f64,
+    area_per_atom: f64,
+    lj: LennardJones,
+) -> Result<RollerSet, GripError> {
+    let outer = tube.walls().len() - 1;
+    let x = tube.walls()[outer]
+        .positions(&tube.wall_dofs(outer, dofs))
+        .map_err(|e| GripError::Rollers(e.to_string()))?;
+    let (mut zmin, mut zmax, mut top, mut bottom) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+    );
+    for p in &x {
+        zmin = zmin.min(p.z);
+        zmax = zmax.max(p.z);
+        top = top.max(p.x);
+        bottom = bottom.min(p.x);
+    }
+    if !(load_span_a > 0.0 && support_span_a > load_span_a && support_span_a < zmax - zmin) {
+        return Err(GripError::Rollers(format!(
+            "the spans must satisfy 0 < load span ({load_span_a} A) < support span ({support_span_a} A) < the outer wall's length ({:.1} A)",
+            zmax - zmin
+        )));
+    }
+    let z_mid = 0.5 * (zmin + zmax);
+    let probe = RollerSet::new(Vec::new(), radius_a, area_per_atom, lj)?;
+    let gap = probe.rest_gap();
+    let roller = |x: f64, z: f64, moving: bool| Roller {
+        point: Vec3::new(x, 0.0, z),
+        direction: Vec3::new(0.0, 1.0, 0.0),
+        rate: if moving {
+            Vec3::new(-1.0, 0.0, 0.0)
+        } else {
+            Vec3::zeros()
+        },
+    };
+    let up = top + radius_a + gap;
+    let down = bottom - radius_a - gap;
+    let rollers = vec![
+        roller(down, z_mid - 0.5 * support_span_a, false),
+        roller(down, z_mid + 0.5 * support_span_a, false),
+        roller(up, z_mid - 0.5 * load_span_a, true),
+        roller(up, z_mid + 0.5 * load_span_a, true),
+    ];
+    Ok(RollerSet::new(rollers, radius_a, area_per_atom, lj)?)
 }
 
 fn at(dofs: &[f64], k: usize) -> Vec3 {
@@ -250,6 +384,9 @@ impl Load {
     /// Hold `rows` end rows of every wall of `tube` at the relaxed state `dofs` under a load
     /// of kind `kind`.
     pub fn new(kind: LoadKind, tube: &Tube, dofs: &[f64], rows: usize) -> Result<Self, GripError> {
+        if kind == LoadKind::FourPointBending {
+            return Self::four_point(tube, dofs);
+        }
         if rows == 0 {
             return Err(GripError::NoClamp);
         }
@@ -319,7 +456,116 @@ impl Load {
             quarter_ref: [positions(&quarter_nodes[0]), positions(&quarter_nodes[1])],
             quarter_nodes,
             mid_length,
+            four_point: None,
         })
+    }
+
+    /// Four-point bending of the free tube by its rollers (module docs).
+    fn four_point(tube: &Tube, dofs: &[f64]) -> Result<Self, GripError> {
+        let rollers = tube.rollers().ok_or(GripError::NoRollers)?;
+        let walls = tube.walls();
+        if walls.iter().any(|w| w.mesh().ends != AxialEnds::Open) {
+            return Err(GripError::NotOpen);
+        }
+        let (loading, support): (Vec<usize>, Vec<usize>) =
+            (0..rollers.rollers().len()).partition(|&i| rollers.rollers()[i].rate.norm() > 0.0);
+        if loading.len() != 2 || support.len() != 2 {
+            return Err(GripError::Rollers(format!(
+                "needs two loading and two support rollers, has {} and {}",
+                loading.len(),
+                support.len()
+            )));
+        }
+        let z = |i: usize| rollers.rollers()[i].point.z;
+        let half = |p: &[usize]| 0.5 * (z(p[1]) - z(p[0])).abs();
+        let (half_support, half_load) = (half(&support), half(&loading));
+        let z_mid = 0.25 * (z(0) + z(1) + z(2) + z(3));
+        let row_nodes = |w: usize, j: usize| -> Vec<usize> {
+            (0..walls[w].mesh().columns)
+                .map(|i| tube.dof_index(w, i, j, 0))
+                .collect()
+        };
+        let mean_z = |nodes: &[usize]| -> f64 {
+            nodes.iter().map(|&k| dofs[k + 2]).sum::<f64>() / nodes.len() as f64
+        };
+        let mut fixed = vec![false; tube.dof_count()];
+        // The node of row j of wall w furthest along +x.
+        let top = |w: usize, j: usize| -> usize {
+            row_nodes(w, j)
+                .into_iter()
+                .max_by(|&a, &b| dofs[a].total_cmp(&dofs[b]))
+                .expect("a row has nodes")
+        };
+        let mut central_rows = Vec::new();
+        for (w, wall) in walls.iter().enumerate() {
+            let k = top(w, (wall.rows() - 1) / 2);
+            fixed[k + 1] = true;
+            fixed[k + 2] = true;
+            for j in 0..wall.rows() {
+                let nodes = row_nodes(w, j);
+                if (mean_z(&nodes) - z_mid).abs() <= 0.8 * half_load {
+                    central_rows.push(nodes);
+                }
+            }
+        }
+        let outer = walls.len() - 1;
+        fixed[top(outer, 1) + 1] = true;
+        if central_rows.len() < 3 {
+            return Err(GripError::Rollers(format!(
+                "only {} control rows lie between the loading rollers; refine the mesh",
+                central_rows.len()
+            )));
+        }
+        let z_bottom = (0..walls.len())
+            .map(|w| mean_z(&row_nodes(w, 0)))
+            .fold(f64::INFINITY, f64::min);
+        let z_top = (0..walls.len())
+            .map(|w| mean_z(&row_nodes(w, walls[w].rows() - 1)))
+            .fold(f64::NEG_INFINITY, f64::max);
+        Ok(Self {
+            kind: LoadKind::FourPointBending,
+            rows: 0,
+            fixed,
+            grip_nodes: [Vec::new(), Vec::new()],
+            grip_ref: [Vec::new(), Vec::new()],
+            z_bottom,
+            z_top,
+            quarter_nodes: [Vec::new(), Vec::new()],
+            quarter_ref: [Vec::new(), Vec::new()],
+            mid_length: f64::NAN,
+            four_point: Some(FourPoint {
+                lever: half_support - half_load,
+                z_mid,
+                half_support,
+                half_load,
+                support,
+                central_rows,
+            }),
+        })
+    }
+
+    /// The generalised force and its bottom-grip (support-roller) measurement at load
+    /// `lambda`: [`Self::reaction`] and [`Self::reaction_bottom`] for the grip loads; for
+    /// four-point bending the moment P a / 2 from the loading rollers (P = dE/dlambda) and
+    /// from the support rollers (the force pressing them down), which agree at an
+    /// equilibrium. `contact` is the tube's roller evaluation at the same state.
+    pub fn reactions(
+        &self,
+        grad: &[f64],
+        lambda: f64,
+        contact: Option<&ContactForces>,
+    ) -> [f64; 2] {
+        match (&self.four_point, contact) {
+            (Some(fp), Some(c)) => {
+                let down: f64 = fp.support.iter().map(|&i| -c.on_rollers[i].x).sum();
+                [c.load_derivative * fp.lever / 2.0, down * fp.lever / 2.0]
+            }
+            (Some(_), None) => [f64::NAN, f64::NAN],
+            (None, _) => [
+                self.reaction(grad, lambda),
+                self.reaction_bottom(grad, lambda),
+            ],
+        }
     }
 
     /// The held DOFs.
@@ -352,7 +598,9 @@ impl Load {
                     ..Motion::still(Vec3::zeros())
                 }
             }
-            LoadKind::Compression | LoadKind::Torsion => Motion::still(Vec3::zeros()),
+            LoadKind::Compression | LoadKind::Torsion | LoadKind::FourPointBending => {
+                Motion::still(Vec3::zeros())
+            }
             LoadKind::Bending => {
                 // The edge of the grip (its end of L0) on the axis, carried along the arc;
                 // the grip turned with the arc's tangent there.
@@ -392,6 +640,11 @@ impl Load {
                 ),
                 LoadKind::Torsion => turn_z((to - from) * (p.z - self.z_bottom)).0 * p,
                 LoadKind::Bending => bend(unbend(p, z_m, from), z_m, to),
+                LoadKind::FourPointBending => {
+                    let fp = self.four_point.as_ref().expect("four-point geometry");
+                    let f = four_point_shape(p.z - fp.z_mid, fp.half_support, fp.half_load);
+                    Vec3::new(p.x - (to - from) * f, p.y, p.z)
+                }
             };
             dofs[k..k + 3].copy_from_slice(q.as_slice());
         }
@@ -452,6 +705,7 @@ impl Load {
                     ..m
                 }
             }
+            LoadKind::FourPointBending => Motion::still(Vec3::zeros()),
         };
         self.power(0, &opposite, grad) / l0
     }
@@ -463,6 +717,20 @@ impl Load {
     /// e_y over their relaxed distance). NaN when the quarter rows are clamped (fewer than
     /// about 9 control rows).
     pub fn mid_load(&self, dofs: &[f64]) -> f64 {
+        if let Some(fp) = &self.four_point {
+            // Four-point bending: the curvature 2 c of the least-squares parabola
+            // x = a + b s + c s^2 through the centroids of the central rows (s = z - z_mid),
+            // positive when the middle sags towards the supports.
+            let pts: Vec<(f64, f64)> = fp
+                .central_rows
+                .iter()
+                .map(|row| {
+                    let c = row.iter().map(|&k| at(dofs, k)).sum::<Vec3>() / row.len() as f64;
+                    (c.z - fp.z_mid, c.x)
+                })
+                .collect();
+            return 2.0 * quadratic_fit(&pts)[2];
+        }
         if self.mid_length.is_nan() {
             return f64::NAN;
         }
@@ -483,7 +751,23 @@ impl Load {
                 let turn = |s: usize| section_rotation(&self.quarter_ref[s], &current(s), [2, 0]);
                 (turn(1) - turn(0)) / self.mid_length
             }
+            LoadKind::FourPointBending => unreachable!("measured above"),
         }
+    }
+}
+
+/// Least-squares [a, b, c] of y = a + b x + c x^2 through `pts` (NaN below three points).
+fn quadratic_fit(pts: &[(f64, f64)]) -> [f64; 3] {
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut r = nalgebra::Vector3::<f64>::zeros();
+    for &(x, y) in pts {
+        let v = nalgebra::Vector3::new(1.0, x, x * x);
+        m += v * v.transpose();
+        r += v * y;
+    }
+    match m.lu().solve(&r) {
+        Some(s) if pts.len() >= 3 => [s[0], s[1], s[2]],
+        _ => [f64::NAN; 3],
     }
 }
 

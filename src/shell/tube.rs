@@ -14,6 +14,7 @@
 //! [`Tube::update_terms`], never inside a line search.
 
 use super::bridge::{BridgeError, BridgeGeometry, BridgeSettings, BridgeTerm};
+use super::contact::{ContactForces, RollerSet};
 use super::precond::ShellPreconditioner;
 use super::vdw::{LennardJones, VdwError, VdwPair};
 use super::vdw_local::{CylinderPotential, LocalVdwPair};
@@ -236,11 +237,13 @@ pub struct EnergyParts {
     pub intrawall_ev: f64,
     pub vdw_ev: f64,
     pub bridge_ev: f64,
+    /// Walls against rigid rollers ([`super::contact`]).
+    pub contact_ev: f64,
 }
 
 impl EnergyParts {
     pub fn total(&self) -> f64 {
-        self.intrawall_ev + self.vdw_ev + self.bridge_ev
+        self.intrawall_ev + self.vdw_ev + self.bridge_ev + self.contact_ev
     }
 }
 
@@ -251,6 +254,7 @@ impl std::ops::Sub for EnergyParts {
             intrawall_ev: self.intrawall_ev - o.intrawall_ev,
             vdw_ev: self.vdw_ev - o.vdw_ev,
             bridge_ev: self.bridge_ev - o.bridge_ev,
+            contact_ev: self.contact_ev - o.contact_ev,
         }
     }
 }
@@ -294,6 +298,8 @@ pub struct Tube {
     /// Intra-wall energy factor per wall (1 - 3 rho per sp2-bridged side, else 1): part of
     /// the wall's description, so that every fresh state sees it.
     wall_scales: Vec<f64>,
+    /// Rigid rollers touching the walls, moved by the state's `body_load`.
+    rollers: Option<std::sync::Arc<RollerSet>>,
 }
 
 impl Tube {
@@ -357,7 +363,25 @@ impl Tube {
             bridges: Vec::new(),
             bridge_settings: None,
             wall_scales,
+            rollers: None,
         })
+    }
+
+    /// The same tube touched by rigid rollers (their axes at the state's `body_load`).
+    pub fn with_rollers(mut self, rollers: RollerSet) -> Self {
+        self.rollers = Some(std::sync::Arc::new(rollers));
+        self
+    }
+
+    pub fn rollers(&self) -> Option<&RollerSet> {
+        self.rollers.as_deref()
+    }
+
+    /// The rollers' energy, forces and dE/d(body load) at `dofs` (`None` without rollers).
+    pub fn contact(&self, dofs: &[f64], state: &TubeState) -> Option<ContactForces> {
+        let set = self.rollers.as_ref()?;
+        let locals = self.wall_locals(dofs);
+        Some(set.evaluate(&self.walls, &locals, state.body_load, None))
     }
 
     /// The same tube with bridges: `settings.pairs` lists (inner, outer) wall indices, each
@@ -542,6 +566,7 @@ impl Tube {
             eta: self.walls.iter().map(Wall::initial_shifts).collect(),
             terms,
             preconditioner: None,
+            body_load: 0.0,
         })
     }
 
@@ -575,6 +600,11 @@ impl Tube {
                 &locals[b],
             )?;
             *term.share(&mut parts) += e;
+        }
+        if let Some(set) = &self.rollers {
+            parts.contact_ev = set
+                .evaluate(&self.walls, &locals, state.body_load, None)
+                .energy;
         }
         Ok(parts)
     }
@@ -621,6 +651,11 @@ impl Tube {
                 gb,
             )?;
             *term.share(&mut parts) += e;
+        }
+        if let Some(set) = &self.rollers {
+            parts.contact_ev = set
+                .evaluate(&self.walls, &locals, state.body_load, Some(&mut wall_grads))
+                .energy;
         }
         grad.fill(0.0);
         for (i, g) in wall_grads.iter().enumerate() {
@@ -702,6 +737,9 @@ pub struct TubeState {
     /// minimisations with the same mask until the load stepping drops it (it stops helping
     /// once the geometry has moved far from where it was built). Shared, never copied.
     pub preconditioner: Option<PreconditionerCache>,
+    /// The load parameter that places the tube's rigid rollers ([`super::contact`]): set
+    /// between minimisations by the load stepping, never inside one.
+    pub body_load: f64,
 }
 
 /// The last factored preconditioner, the fixed-DOF mask it was built for, and whether it

@@ -363,6 +363,7 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         LoadKind::Compression => "axial stiffness dF/dstrain",
         LoadKind::Torsion => "torsional rigidity dT/dtwist",
         LoadKind::Bending => "bending rigidity dM/dcurvature",
+        LoadKind::FourPointBending => "bending rigidity dM/dcurvature (central span)",
     };
     let compare = |k: f64| {
         format!(
