@@ -233,21 +233,41 @@ pub fn classify(walls: &[WallMorphology], criteria: &Criteria) -> Phase {
     }
 }
 
+/// The part of each wall that [`analyse`] looks at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AxialWindow {
+    /// All but this many knot spans at each end (the clamped rows of a grip load).
+    WithoutEnds(usize),
+    /// The middle fraction of the length (four-point bending: the span between the
+    /// loading rollers, without the dents of their contacts).
+    Middle(f64),
+}
+
 /// Analyse every wall of `tube` at `dofs`, sampled `samples_per_span` times per knot span,
-/// leaving out `clamped_rows` spans at each end.
+/// over the axial `window`.
 pub fn analyse(
     tube: &Tube,
     dofs: &[f64],
     samples_per_span: usize,
-    clamped_rows: usize,
+    window: AxialWindow,
     criteria: &Criteria,
 ) -> Result<Morphology, ShellError> {
     let per = samples_per_span.max(1);
     let mut walls = Vec::with_capacity(tube.walls().len());
     for (w, wall) in tube.walls().iter().enumerate() {
         let (pts, [na, nb]) = wall.surface_grid(&tube.wall_dofs(w, dofs), per)?;
-        let skip = (clamped_rows * per).min(nb / 2);
-        let (j0, j1) = (skip, nb - skip);
+        let (j0, j1) = match window {
+            AxialWindow::WithoutEnds(rows) => {
+                let skip = (rows * per).min(nb / 2);
+                (skip, nb - skip)
+            }
+            AxialWindow::Middle(f) => {
+                let last = (nb - 1) as f64;
+                let j0 = ((0.5 - 0.5 * f.clamp(0.0, 1.0)) * last).round() as usize;
+                let j1 = (((0.5 + 0.5 * f.clamp(0.0, 1.0)) * last).round() as usize + 1).min(nb);
+                (j0, j1.max(j0 + 1))
+            }
+        };
         let free = &pts[j0 * na..j1 * na];
         let rings = j1 - j0;
         let d = ring_deviations(free, na, rings);

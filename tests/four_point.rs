@@ -2,7 +2,7 @@
 //! DWCNT: the moment against the central difference of the energy along the rollers'
 //! motion, the loading and support rollers in balance at every equilibrium, the free rigid
 //! motions removed, and the bending rigidity dM/d(curvature of the central span) against
-//! the exact tubes' EI.
+//! the exact tubes' EI, and the morphology of the central span (no ripples from the dents).
 
 mod common;
 
@@ -81,6 +81,13 @@ fn four_point_bending_balances_and_bends_with_the_exact_rigidity() {
             "loading and support rollers balance: {balance:.2e}"
         );
     }
+    // The morphology looks at the central span only: the rollers' dents are no ripples.
+    println!("phases {:?}", r.summary.phases);
+    assert!(
+        r.summary.phases.iter().all(|p| *p == "I"),
+        "{:?}",
+        r.summary.phases
+    );
     let s = &r.summary;
     let ei = s.mid_rigidity.expect("a rigidity");
     let rel = (ei - s.exact_rigidity) / s.exact_rigidity;

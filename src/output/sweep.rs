@@ -25,7 +25,7 @@ use super::plots::{draw, draw_axes, draw_legend, range, Area, DrawResult, FAMILY
 use super::OutputError;
 use crate::shell::loads::LoadKind;
 use crate::sweep::{status, Case, Plan, Status};
-use crate::units::{NN_NM2_PER_EV_A, NN_PER_EV_PER_A};
+use crate::units::{NN_NM2_PER_EV_A, NN_NM_PER_EV, NN_PER_EV_PER_A};
 
 /// The paper's unit of a load kind's load parameter: (factor from the internal unit, name).
 pub fn paper_load(kind: LoadKind) -> (f64, &'static str) {
@@ -34,6 +34,16 @@ pub fn paper_load(kind: LoadKind) -> (f64, &'static str) {
         LoadKind::Torsion => (10.0, "twist per length (rad/nm)"),
         LoadKind::Bending => (10.0, "curvature (1/nm)"),
         LoadKind::FourPointBending => (10.0, "curvature of the central span (1/nm)"),
+    }
+}
+
+/// The paper's unit of a load kind's reaction: (factor from the internal unit, name).
+pub fn paper_reaction(kind: LoadKind) -> (f64, &'static str) {
+    match kind {
+        LoadKind::Compression => (NN_PER_EV_PER_A, "nN"),
+        LoadKind::Torsion | LoadKind::Bending | LoadKind::FourPointBending => {
+            (NN_NM_PER_EV, "nN nm")
+        }
     }
 }
 
@@ -68,6 +78,8 @@ pub struct CaseRow {
     pub onset_rippling: Option<f64>,
     pub onset_yoshimura: Option<f64>,
     pub max_load: Option<f64>,
+    /// The reaction at the last recorded state (the post-buckling load the tube carries).
+    pub final_reaction: Option<f64>,
     pub final_phase: Option<String>,
     /// The phases in the order they appear, e.g. `I-II-III`.
     pub phase_sequence: Option<String>,
@@ -123,6 +135,7 @@ impl CaseRow {
             onset_rippling: None,
             onset_yoshimura: None,
             max_load: None,
+            final_reaction: None,
             final_phase: None,
             phase_sequence: None,
             initial_rigidity: None,
@@ -182,6 +195,7 @@ impl CaseRow {
         row.onset_rippling = at(&|p| p != "I");
         row.onset_yoshimura = at(&|p| p == "III");
         row.max_load = loads.iter().flatten().copied().reduce(f64::max);
+        row.final_reaction = f64s(&steps, "reaction")?.last().copied().flatten();
         row.final_phase = phases.last().cloned();
         let mut seq: Vec<&str> = Vec::new();
         for p in &phases {
@@ -242,6 +256,10 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
             col_o("onset_rippling_load", &|r| r.onset_rippling),
             col_o("onset_yoshimura_load", &|r| r.onset_yoshimura),
             col_o("max_load", &|r| r.max_load),
+            col_s("reaction_unit", &|r| {
+                r.kind.map_or("", |k| k.reaction_unit()).into()
+            }),
+            col_o("final_reaction", &|r| r.final_reaction),
             col_s("phase_sequence", &|r| {
                 r.phase_sequence.clone().unwrap_or_default()
             }),
@@ -276,6 +294,17 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
             col_o("rigidity_post_paper", &|r| {
                 r.rigidity_post.map(|v| v * rig_f(r))
             }),
+            col_s("reaction_unit_paper", &|r| {
+                r.kind.map_or("", |k| paper_reaction(k).1).into()
+            }),
+            col_o("final_reaction_paper", &|r| {
+                r.final_reaction
+                    .zip(r.kind)
+                    .map(|(v, k)| v * paper_reaction(k).0)
+            }),
+            col_o("buckling_load_paper", &|r| {
+                r.buckling_load.map(|v| v * load_f(r))
+            }),
             col_o("outer_wave_number", &|r| {
                 r.outer_wave_number.map(|w| w as f64)
             }),
@@ -291,11 +320,13 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
 /// `report.md`: the table in the paper's units.
 pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
     let mut s = format!(
-        "# Sweep `{}`\n\n{}\n\nLoads and rigidities in the paper's units; onsets are the first \
-         recorded load in phase II (rippling) and III (Yoshimura); `-`: not reached. \
-         Internal units in `sweep.csv`.\n\n\
-         | case | status | critical load | onset II | onset III | phases | rigidity pre | rigidity post | post/pre | outer wall m, wavelength | run time |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "# Sweep `{}`\n\n{}\n\nLoads, reactions and rigidities in the paper's units. Buckling: the \
+         last load before the reaction first drops by 5 %; critical: the kink of the continuous \
+         two-segment fit (whose segments give the rigidities); onsets: the first recorded load \
+         in phase II (rippling) and III (Yoshimura); final reaction: at the largest load; `-`: \
+         not reached. Internal units in `sweep.csv`.\n\n\
+         | case | status | buckling | critical (fit) | onset II | onset III | phases | rigidity pre | rigidity post | final reaction | outer wall m, wavelength | run time |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
         plan.name, plan.description
     );
     for r in rows {
@@ -312,8 +343,11 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
                 format!("{} {}", super::table::significant(x * rf, 3), ru)
             })
         };
-        let ratio = match (r.rigidity_pre, r.rigidity_post) {
-            (Some(a), Some(b)) if a != 0.0 => format!("{:.2}", b / a),
+        let reaction = match (r.final_reaction, r.kind) {
+            (Some(v), Some(k)) => {
+                let (f, u) = paper_reaction(k);
+                format!("{} {u}", super::table::significant(v * f, 3))
+            }
             _ => "-".into(),
         };
         let wave = match (r.outer_wave_number, r.outer_axial_wavelength_a) {
@@ -327,16 +361,17 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
             _ => "-".into(),
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.case.name,
             r.status.label(),
+            load(r.buckling_load),
             load(r.critical_load),
             load(r.onset_rippling),
             load(r.onset_yoshimura),
             r.phase_sequence.as_deref().unwrap_or("-"),
             rig(r.rigidity_pre),
             rig(r.rigidity_post),
-            ratio,
+            reaction,
             wave,
             time,
         ));

@@ -13,7 +13,7 @@ use crate::material::tube::{axially_stretched_tube, helical_state, relax_tube, R
 use crate::material::EnergyDensity;
 use crate::material::MaterialError;
 use crate::math::Vec2;
-use crate::morphology::{analyse, Criteria, Morphology, Phase};
+use crate::morphology::{analyse, AxialWindow, Criteria, Morphology, Phase};
 use crate::potential::Rebo;
 use crate::shell::loading::{relax_free, step_load, LoadError, LoadRun, StepRecord};
 use crate::shell::loads::{four_point_rollers, LoadKind};
@@ -359,6 +359,14 @@ pub fn run_scene(
     let criteria = Criteria::default();
     let mut morphology = Vec::with_capacity(targets + 1);
     let kind = scene.loading.kind();
+    // Four-point bending: the central span between the loading rollers (the part in
+    // constant moment, without the rollers' dents), as for the curvature.
+    let window = match &scene.loading {
+        LoadingSpec::FourPointBending { load_span_a, .. } => {
+            AxialWindow::Middle(0.8 * load_span_a / scene.length_a)
+        }
+        _ => AxialWindow::WithoutEnds(scene.boundary.clamped_rows),
+    };
     let run = step_load(
         &tube,
         state,
@@ -372,7 +380,7 @@ pub fn run_scene(
                 &tube,
                 dofs,
                 scene.output.samples_per_span,
-                scene.boundary.clamped_rows,
+                window,
                 &criteria,
             );
             if let Ok(m) = &m {
