@@ -19,7 +19,9 @@
 //!   +-1 for a single helical family (torsion ripples), 0 for a standing or diamond pattern
 //!   (two families of opposite hand).
 //!
-//! Phase, from the wall with the largest amplitude: I if that amplitude is below
+//! Phase, from the wall with the largest amplitude (walls that are only ovalised, an axially
+//! uniform m = 2 such as the Brazier flattening of a bent tube, are passed over: that is a
+//! uniform deformation): I if that amplitude is below
 //! [`Criteria::ripple_amplitude_a`]; III if it is buckled, has an axial wave and the two
 //! hands carry comparable power (|helicity| < [`Criteria::diamond_helicity`]), and the
 //! buckled walls cover the circumference (the dominant mode m >= 3: a diamond pattern runs
@@ -57,6 +59,15 @@ pub struct WallMorphology {
     pub wave_number: usize,
     pub axial_wavelength_a: Option<f64>,
     pub helicity: f64,
+}
+
+impl WallMorphology {
+    /// An axially uniform wave number 2 (the Brazier flattening of a bent tube): a
+    /// uniform deformation of the cross-section, not a ripple, so [`classify`] passes over
+    /// it.
+    pub fn is_ovalisation(&self) -> bool {
+        self.wave_number == 2 && self.axial_wavelength_a.is_none()
+    }
 }
 
 /// Phase of a tube's morphology.
@@ -217,6 +228,7 @@ pub fn analyse_field(
 pub fn classify(walls: &[WallMorphology], criteria: &Criteria) -> Phase {
     let Some(worst) = walls
         .iter()
+        .filter(|w| !w.is_ovalisation())
         .max_by(|a, b| a.amplitude_a.total_cmp(&b.amplitude_a))
     else {
         return Phase::Uniform;
@@ -326,6 +338,40 @@ mod tests {
         assert_eq!(classify(&[w], &Criteria::default()), Phase::Yoshimura);
         let small = analyse_field(&field(na, nb, diamond(0.01)), na, nb, length, 3);
         assert_eq!(classify(&[small], &Criteria::default()), Phase::Uniform);
+    }
+
+    #[test]
+    fn ovalisation_is_uniform_deformation_and_an_axial_wave_of_it_a_ripple() {
+        let (na, nb, length) = (48, 60, 300.0);
+        // The Brazier flattening: m = 2, the same all along.
+        let oval = analyse_field(
+            &field(na, nb, |t, _| 0.5 * (2.0 * t).cos()),
+            na,
+            nb,
+            length,
+            0,
+        );
+        assert_eq!((oval.wave_number, oval.axial_wavelength_a), (2, None));
+        assert!(oval.is_ovalisation() && oval.amplitude_a > 0.4);
+        assert_eq!(
+            classify(&[oval.clone()], &Criteria::default()),
+            Phase::Uniform
+        );
+        // m = 2 with 5 waves along is a ripple; beside the ovalised wall it decides.
+        let wave = analyse_field(
+            &field(na, nb, |t, s| {
+                0.2 * (2.0 * t).cos() * (2.0 * PI * 5.0 * s).cos()
+            }),
+            na,
+            nb,
+            length,
+            1,
+        );
+        assert!(!wave.is_ovalisation(), "{wave:?}");
+        assert_eq!(
+            classify(&[oval, wave], &Criteria::default()),
+            Phase::Rippling
+        );
     }
 
     #[test]

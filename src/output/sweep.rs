@@ -23,6 +23,7 @@ use serde_json::Value;
 
 use super::plots::{draw, draw_axes, draw_legend, range, Area, DrawResult, FAMILY, GREEN, GREY};
 use super::OutputError;
+use crate::morphology::{classify, Criteria, WallMorphology};
 use crate::shell::loads::LoadKind;
 use crate::sweep::{status, Case, Plan, Status};
 use crate::units::{NN_NM2_PER_EV_A, NN_NM_PER_EV, NN_PER_EV_PER_A};
@@ -114,16 +115,6 @@ fn f64s(df: &DataFrame, name: &str) -> Result<Vec<Option<f64>>, OutputError> {
         .collect())
 }
 
-fn strings(df: &DataFrame, name: &str) -> Result<Vec<String>, OutputError> {
-    Ok(df
-        .column(name)?
-        .as_materialized_series()
-        .str()?
-        .iter()
-        .map(|s| s.unwrap_or_default().to_string())
-        .collect())
-}
-
 impl CaseRow {
     fn empty(case: &Case, status: Status) -> Self {
         Self {
@@ -184,7 +175,11 @@ impl CaseRow {
             _ => "load",
         };
         let loads = f64s(&steps, column)?;
-        let phases = strings(&steps, "phase")?;
+        let steps_index = f64s(&steps, "step")?;
+        let morph = read_parquet(&dir.join("morphology.parquet"))?;
+        // The phases are classified again from the walls' morphologies with today's
+        // criteria (a run's own `phase` column keeps the criteria it ran with).
+        let phases = reclassify(&morph, &steps_index)?;
         let at = |pred: &dyn Fn(&str) -> bool| {
             loads
                 .iter()
@@ -205,7 +200,6 @@ impl CaseRow {
         }
         row.phase_sequence = Some(seq.join("-"));
 
-        let morph = read_parquet(&dir.join("morphology.parquet"))?;
         let step = f64s(&morph, "step")?;
         let wall = f64s(&morph, "wall")?;
         let wave = f64s(&morph, "wave_number")?;
@@ -222,6 +216,35 @@ impl CaseRow {
         }
         Ok(row)
     }
+}
+
+/// The phase of every step in `steps` from the per-wall rows of `morphology.parquet`.
+fn reclassify(morph: &DataFrame, steps: &[Option<f64>]) -> Result<Vec<String>, OutputError> {
+    let step = f64s(morph, "step")?;
+    let wall = f64s(morph, "wall")?;
+    let amp = f64s(morph, "amplitude_a")?;
+    let rms = f64s(morph, "rms_deviation_a")?;
+    let wave = f64s(morph, "wave_number")?;
+    let lambda = f64s(morph, "axial_wavelength_a")?;
+    let hel = f64s(morph, "helicity")?;
+    let criteria = Criteria::default();
+    Ok(steps
+        .iter()
+        .map(|&s| {
+            let walls: Vec<WallMorphology> = (0..step.len())
+                .filter(|&i| step[i] == s)
+                .map(|i| WallMorphology {
+                    wall: wall[i].unwrap_or(0.0) as usize,
+                    amplitude_a: amp[i].unwrap_or(0.0),
+                    rms_deviation_a: rms[i].unwrap_or(0.0),
+                    wave_number: wave[i].unwrap_or(0.0) as usize,
+                    axial_wavelength_a: lambda[i],
+                    helicity: hel[i].unwrap_or(0.0),
+                })
+                .collect();
+            classify(&walls, &criteria).roman().to_string()
+        })
+        .collect())
 }
 
 /// The report's table.
