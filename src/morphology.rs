@@ -354,7 +354,7 @@ mod tests {
         assert_eq!((oval.wave_number, oval.axial_wavelength_a), (2, None));
         assert!(oval.is_ovalisation() && oval.amplitude_a > 0.4);
         assert_eq!(
-            classify(&[oval.clone()], &Criteria::default()),
+            classify(std::slice::from_ref(&oval), &Criteria::default()),
             Phase::Uniform
         );
         // m = 2 with 5 waves along is a ripple; beside the ovalised wall it decides.

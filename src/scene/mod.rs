@@ -492,6 +492,25 @@ pub fn calibrated_params_path(scene_path: &Path) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// Deserialize JSON `text`, or say where it fails: the field path (`(top level)` for the
+/// document itself) and the message.
+pub fn deserialize_with_field<T: serde::de::DeserializeOwned>(
+    text: &str,
+) -> Result<T, (String, String)> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let field = e.path().to_string();
+        (
+            if field == "." {
+                "(top level)".into()
+            } else {
+                field
+            },
+            e.into_inner().to_string(),
+        )
+    })
+}
+
 /// A parsed and validated scene.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -540,19 +559,12 @@ impl Scene {
 
     /// Parse and validate scene text; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, SceneError> {
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
-            let field = e.path().to_string();
-            SceneError::Schema {
+        let scene: Scene =
+            deserialize_with_field(text).map_err(|(field, message)| SceneError::Schema {
                 path: path.to_owned(),
-                field: if field == "." {
-                    "(top level)".into()
-                } else {
-                    field
-                },
-                message: e.into_inner().to_string(),
-            }
-        })?;
+                field,
+                message,
+            })?;
         scene.validate(path)?;
         Ok(scene)
     }

@@ -380,6 +380,33 @@ fn at(dofs: &[f64], k: usize) -> Vec3 {
     Vec3::new(dofs[k], dofs[k + 1], dofs[k + 2])
 }
 
+/// First global DOF of every node of control row `j` of wall `w`.
+fn row_nodes(tube: &Tube, w: usize, j: usize) -> Vec<usize> {
+    (0..tube.walls()[w].mesh().columns)
+        .map(|i| tube.dof_index(w, i, j, 0))
+        .collect()
+}
+
+/// Mean z of `nodes` (first DOFs) at `dofs`.
+fn mean_z(dofs: &[f64], nodes: &[usize]) -> f64 {
+    nodes.iter().map(|&k| dofs[k + 2]).sum::<f64>() / nodes.len() as f64
+}
+
+/// z of the lowest bottom edge row and of the highest top edge row over the walls (each edge
+/// row's mean z): L0 is the grip-to-grip extent of the tube, as in the atomistic reference
+/// (max z - min z of all atoms), not the length of one wall (the walls of a relaxed tube
+/// end up to a few tenths of an A apart).
+fn grip_extent(tube: &Tube, dofs: &[f64]) -> (f64, f64) {
+    let walls = tube.walls();
+    let bottom = (0..walls.len())
+        .map(|w| mean_z(dofs, &row_nodes(tube, w, 0)))
+        .fold(f64::INFINITY, f64::min);
+    let top = (0..walls.len())
+        .map(|w| mean_z(dofs, &row_nodes(tube, w, walls[w].rows() - 1)))
+        .fold(f64::NEG_INFINITY, f64::max);
+    (bottom, top)
+}
+
 impl Load {
     /// Hold `rows` end rows of every wall of `tube` at the relaxed state `dofs` under a load
     /// of kind `kind`.
@@ -412,25 +439,10 @@ impl Load {
                 }
             }
         }
-        // L0 is the grip-to-grip extent of the tube, as in the atomistic reference (max z -
-        // min z of all atoms): from the lowest bottom edge row to the highest top edge row
-        // over the walls (each edge row's mean z), not the length of one wall (the walls of
-        // a relaxed tube end up to a few tenths of an A apart).
-        let row_nodes = |w: usize, j: usize| -> Vec<usize> {
-            (0..tube.walls()[w].mesh().columns)
-                .map(|i| tube.dof_index(w, i, j, 0))
-                .collect()
-        };
-        let mean_z = |nodes: &[usize]| -> f64 {
-            nodes.iter().map(|&k| dofs[k + 2]).sum::<f64>() / nodes.len() as f64
-        };
+        let row_nodes = |w: usize, j: usize| row_nodes(tube, w, j);
+        let mean_z = |nodes: &[usize]| mean_z(dofs, nodes);
         let walls = tube.walls();
-        let z_bottom = (0..walls.len())
-            .map(|w| mean_z(&row_nodes(w, 0)))
-            .fold(f64::INFINITY, f64::min);
-        let z_top = (0..walls.len())
-            .map(|w| mean_z(&row_nodes(w, walls[w].rows() - 1)))
-            .fold(f64::NEG_INFINITY, f64::max);
+        let (z_bottom, z_top) = grip_extent(tube, dofs);
         let quarter = |f: f64| -> Vec<usize> {
             (0..walls.len())
                 .flat_map(|w| row_nodes(w, ((walls[w].rows() - 1) as f64 * f).round() as usize))
@@ -480,14 +492,8 @@ impl Load {
         let half = |p: &[usize]| 0.5 * (z(p[1]) - z(p[0])).abs();
         let (half_support, half_load) = (half(&support), half(&loading));
         let z_mid = 0.25 * (z(0) + z(1) + z(2) + z(3));
-        let row_nodes = |w: usize, j: usize| -> Vec<usize> {
-            (0..walls[w].mesh().columns)
-                .map(|i| tube.dof_index(w, i, j, 0))
-                .collect()
-        };
-        let mean_z = |nodes: &[usize]| -> f64 {
-            nodes.iter().map(|&k| dofs[k + 2]).sum::<f64>() / nodes.len() as f64
-        };
+        let row_nodes = |w: usize, j: usize| row_nodes(tube, w, j);
+        let mean_z = |nodes: &[usize]| mean_z(dofs, nodes);
         let mut fixed = vec![false; tube.dof_count()];
         // The node of row j of wall w furthest along +x.
         let top = |w: usize, j: usize| -> usize {
@@ -516,12 +522,7 @@ impl Load {
                 central_rows.len()
             )));
         }
-        let z_bottom = (0..walls.len())
-            .map(|w| mean_z(&row_nodes(w, 0)))
-            .fold(f64::INFINITY, f64::min);
-        let z_top = (0..walls.len())
-            .map(|w| mean_z(&row_nodes(w, walls[w].rows() - 1)))
-            .fold(f64::NEG_INFINITY, f64::max);
+        let (z_bottom, z_top) = grip_extent(tube, dofs);
         Ok(Self {
             kind: LoadKind::FourPointBending,
             rows: 0,

@@ -149,19 +149,14 @@ impl SweepSpec {
             path: path.to_owned(),
             cause,
         })?;
-        let de = &mut serde_json::Deserializer::from_str(&text);
-        let spec: SweepSpec = serde_path_to_error::deserialize(de).map_err(|e| {
-            let field = e.path().to_string();
-            SweepError::Field {
-                path: path.to_owned(),
-                field: if field == "." {
-                    "(top level)".into()
-                } else {
-                    field
-                },
-                message: e.into_inner().to_string(),
-            }
-        })?;
+        let spec: SweepSpec =
+            crate::scene::deserialize_with_field(&text).map_err(|(field, message)| {
+                SweepError::Field {
+                    path: path.to_owned(),
+                    field,
+                    message,
+                }
+            })?;
         spec.validate(path)?;
         Ok(spec)
     }
