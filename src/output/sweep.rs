@@ -5,9 +5,10 @@
 //! - `sweep.csv`, `sweep.parquet`: loads and rigidities in the internal units (`load_unit`,
 //!   `rigidity_unit` columns) and again in the paper's (`*_paper`, with `load_unit_paper`,
 //!   `rigidity_unit_paper`): strain in %, twist and curvature per nm, nN and nN nm^2;
-//! - `phase_diagram.png`: per load, density against the critical load and the onsets of
-//!   rippling (II) and of the Yoshimura pattern (III), each boundary with its least-squares
-//!   line over the densities, in the manner of the paper's Figs. 8, 11 and 13;
+//! - `phase_diagram.png`: per load, density against the critical load, the first load out of
+//!   phase I (rippling or Yoshimura) and the onset of the Yoshimura pattern (III), each
+//!   boundary with its least-squares line over the densities, in the manner of the paper's
+//!   Figs. 8, 11 and 13;
 //! - `rigidity.png`: per load, the pre- and post-buckling rigidity against density (Figs.
 //!   14, 15);
 //! - `report.md`: the table in Markdown.
@@ -76,7 +77,7 @@ pub struct CaseRow {
     pub critical_load: Option<f64>,
     pub buckling_load: Option<f64>,
     /// First load in phase II or III, and first in phase III.
-    pub onset_rippling: Option<f64>,
+    pub leaves_phase_i: Option<f64>,
     pub onset_yoshimura: Option<f64>,
     pub max_load: Option<f64>,
     /// The reaction at the last recorded state (the post-buckling load the tube carries).
@@ -123,7 +124,7 @@ impl CaseRow {
             kind: None,
             critical_load: None,
             buckling_load: None,
-            onset_rippling: None,
+            leaves_phase_i: None,
             onset_yoshimura: None,
             max_load: None,
             final_reaction: None,
@@ -187,7 +188,7 @@ impl CaseRow {
                 .find(|(_, p)| pred(p))
                 .and_then(|(l, _)| *l)
         };
-        row.onset_rippling = at(&|p| p != "I");
+        row.leaves_phase_i = at(&|p| p != "I");
         row.onset_yoshimura = at(&|p| p == "III");
         row.max_load = loads.iter().flatten().copied().reduce(f64::max);
         row.final_reaction = f64s(&steps, "reaction")?.last().copied().flatten();
@@ -276,7 +277,7 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
             }),
             col_o("critical_load", &|r| r.critical_load),
             col_o("buckling_load", &|r| r.buckling_load),
-            col_o("onset_rippling_load", &|r| r.onset_rippling),
+            col_o("leaves_phase_i_load", &|r| r.leaves_phase_i),
             col_o("onset_yoshimura_load", &|r| r.onset_yoshimura),
             col_o("max_load", &|r| r.max_load),
             col_s("reaction_unit", &|r| {
@@ -302,8 +303,8 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
             col_o("critical_load_paper", &|r| {
                 r.critical_load.map(|v| v * load_f(r))
             }),
-            col_o("onset_rippling_paper", &|r| {
-                r.onset_rippling.map(|v| v * load_f(r))
+            col_o("leaves_phase_i_paper", &|r| {
+                r.leaves_phase_i.map(|v| v * load_f(r))
             }),
             col_o("onset_yoshimura_paper", &|r| {
                 r.onset_yoshimura.map(|v| v * load_f(r))
@@ -345,10 +346,10 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
     let mut s = format!(
         "# Sweep `{}`\n\n{}\n\nLoads, reactions and rigidities in the paper's units. Buckling: the \
          last load before the reaction first drops by 5 %; critical: the kink of the continuous \
-         two-segment fit (whose segments give the rigidities); onsets: the first recorded load \
-         in phase II (rippling) and III (Yoshimura); final reaction: at the largest load; `-`: \
+         two-segment fit (whose segments give the rigidities); leaves I: the first recorded load \
+         in phase II (rippling) or III (Yoshimura); onset III: the first in III; final reaction: at the largest load; `-`: \
          not reached. Internal units in `sweep.csv`.\n\n\
-         | case | status | buckling | critical (fit) | onset II | onset III | phases | rigidity pre | rigidity post | final reaction | outer wall m, wavelength | run time |\n\
+         | case | status | buckling | critical (fit) | leaves I | onset III | phases | rigidity pre | rigidity post | final reaction | outer wall m, wavelength | run time |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
         plan.name, plan.description
     );
@@ -389,7 +390,7 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
             r.status.label(),
             load(r.buckling_load),
             load(r.critical_load),
-            load(r.onset_rippling),
+            load(r.leaves_phase_i),
             load(r.onset_yoshimura),
             r.phase_sequence.as_deref().unwrap_or("-"),
             rig(r.rigidity_pre),
@@ -571,7 +572,7 @@ pub fn write(plan: &Plan, dir: &Path) -> Result<(Vec<CaseRow>, PathBuf), OutputE
         ("critical load (two-segment fit)", BLACK, |r| {
             r.critical_load
         }),
-        ("onset of rippling (II)", BLUE, |r| r.onset_rippling),
+        ("leaves phase I (II or III)", BLUE, |r| r.leaves_phase_i),
         ("onset of Yoshimura (III)", RED, |r| r.onset_yoshimura),
     ];
     let title = format!("sweep {}: phase boundaries", plan.name);
