@@ -175,7 +175,29 @@ fn plan_expands_the_cases_with_their_scenes_and_keys() {
     assert_eq!(
         p2["cases"][0]["key"], p["cases"][0]["key"],
         "the unchanged case keeps its key"
+    ); // Seeds: every case once per seed, the imperfection's seed replaced.
+    let seeded = spec(3).replace(
+        "\"params\": \"paper\",",
+        "\"params\": \"paper\", \"seeds\": [5, 6],",
     );
+    std::fs::write(dir.path().join("tiny.json"), seeded).unwrap();
+    let p3 = plan(&dir);
+    let names = case_names(&p3);
+    assert_eq!(names.len(), 8);
+    assert_eq!(
+        names[..2],
+        ["compression_none_seed5", "compression_none_seed6"]
+    );
+    let scene: Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            dir.path()
+                .join("sweeps/tiny/scenes/torsion_sp3_1pct_seed6.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(scene["imperfection"]["seed"], 6);
+    assert_eq!(p3["cases"][7]["seed"], 6);
 }
 
 #[test]
@@ -333,7 +355,7 @@ fn the_slurm_array_maps_every_index_to_its_case() {
 #[test]
 fn bad_sweep_files_name_the_field() {
     let dir = setup("sweep-bad");
-    let cases: [(&str, String, &str); 9] = [
+    let cases: [(&str, String, &str); 10] = [
         (
             "name",
             spec(3).replace("\"tiny\",", "\"Tiny sweep\","),
@@ -381,6 +403,14 @@ fn bad_sweep_files_name_the_field() {
             "parms",
             spec(3).replace("\"params\"", "\"parms\""),
             "unknown field",
+        ),
+        (
+            "seeds[1]",
+            spec(3).replace(
+                "\"params\": \"paper\",",
+                "\"params\": \"paper\", \"seeds\": [1, 1],",
+            ),
+            "appears twice",
         ),
     ];
     for (field, text, message) in cases {

@@ -271,6 +271,7 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
                 r.case.bridge_type.clone().unwrap_or_else(|| "none".into())
             }),
             col_o("density", &|r| Some(r.case.density)),
+            col_o("seed", &|r| r.case.seed.map(|s| s as f64)),
             col_s("status", &|r| r.status.label().into()),
             col_s("load_unit", &|r| {
                 r.kind.map_or("", |k| k.load_label()).into()

@@ -39,6 +39,9 @@ pub struct Case {
     /// `None` for the non-bridged case.
     pub bridge_type: Option<String>,
     pub density: f64,
+    /// The imperfection seed the case sets (`None`: the base scene's).
+    #[serde(default)]
+    pub seed: Option<u64>,
     /// Scene and run directory, relative to the plan's root.
     pub scene: PathBuf,
     pub run_dir: PathBuf,
@@ -302,18 +305,46 @@ pub fn plan(
                 variants.push(Some((t.id(), d)));
             }
         }
-        for v in variants {
-            let name = match v {
+        let seeds: Vec<Option<u64>> = if spec.seeds.is_empty() {
+            vec![None]
+        } else {
+            spec.seeds.iter().copied().map(Some).collect()
+        };
+        for (v, seed) in variants
+            .iter()
+            .flat_map(|&v| seeds.iter().map(move |&s| (v, s)))
+        {
+            let mut name = match v {
                 None => format!("{}_none", load.name),
                 Some((t, d)) => format!("{}_{t}_{}pct", load.name, percent_label(d)),
             };
-            let value = case_scene(
+            if let Some(s) = seed {
+                name = format!("{name}_seed{s}");
+            }
+            let mut value = case_scene(
                 &base,
                 load.patch.as_ref(),
                 spec,
                 &name,
                 v.map(|(t, d)| (t, d, params.as_str())),
             );
+            if let Some(s) = seed {
+                match value.get_mut("imperfection").and_then(Value::as_object_mut) {
+                    Some(imp) => {
+                        imp.insert("seed".into(), Value::from(s));
+                    }
+                    None => {
+                        return Err(SweepError::Field {
+                            path: spec_path.to_owned(),
+                            field: "seeds".into(),
+                            message: format!(
+                                "case `{name}`: the scene {} has no `imperfection` to seed. Fix: give it one (or its load a patch with one), or drop `seeds`",
+                                base_path.display()
+                            ),
+                        });
+                    }
+                }
+            }
             let text = serde_json::to_string_pretty(&value).expect("serialises") + "\n";
             let scene_rel = dir.join("scenes").join(format!("{name}.json"));
             let scene_path = root.join(&scene_rel);
@@ -332,6 +363,7 @@ pub fn plan(
                 load_kind: scene.loading.kind().id().to_string(),
                 bridge_type: v.map(|(t, _)| t.to_string()),
                 density: v.map_or(0.0, |(_, d)| d),
+                seed,
                 scene: scene_rel,
                 run_dir: dir.join("runs").join(&name),
                 key,

@@ -13,6 +13,7 @@
 //!   "bridge_types": ["sp3"],
 //!   "densities": [0.0, 0.02, 0.04],
 //!   "params": "calibrated",
+//!   "seeds": [1, 2, 3],
 //!   "slurm": {"time": "04:00:00", "cpus_per_task": 2, "mem": "8G"}
 //! }
 //! ```
@@ -117,6 +118,11 @@ pub struct SweepSpec {
     /// parameter file relative to the sweep file).
     #[serde(default = "default_params")]
     pub params: String,
+    /// Imperfection seeds: every case once per seed (named `<case>_seed<n>`, the base
+    /// scene's `imperfection.seed` replaced), for post-buckling ensembles; empty: the base
+    /// scene's own seed.
+    #[serde(default)]
+    pub seeds: Vec<u64>,
     #[serde(default)]
     pub slurm: SlurmSpec,
 }
@@ -242,6 +248,11 @@ impl SweepSpec {
                     &format!("bridge_types[{i}]"),
                     format!("{} appears twice", b.id()),
                 );
+            }
+        }
+        for (i, seed) in self.seeds.iter().enumerate() {
+            if self.seeds[..i].contains(seed) {
+                return bad(&format!("seeds[{i}]"), format!("{seed} appears twice"));
             }
         }
         let s = &self.slurm;
