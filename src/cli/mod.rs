@@ -61,6 +61,12 @@ pub(crate) fn staging_dir(out: &Path, example: &str) -> anyhow::Result<PathBuf> 
     Ok(partial)
 }
 
+/// The sha256 of the file at `path` (hex), naming the file in the error.
+pub(crate) fn sha256_file(path: &Path) -> anyhow::Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(cntqc::calibration::records::sha256_hex(&bytes))
+}
+
 /// Write `text` to `path`, naming the file in the error.
 pub(crate) fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))

@@ -13,6 +13,8 @@ use cntqc::potential::default_rebo_path;
 use cntqc::scene::Scene;
 use cntqc::sweep::{self, jobs, Plan, Status, SweepSpec};
 
+use super::sha256_file;
+
 #[derive(clap::Args)]
 pub struct Args {
     #[command(subcommand)]
@@ -53,11 +55,6 @@ enum Sub {
         /// Sweep directory (holding plan.json).
         dir: PathBuf,
     },
-}
-
-fn sha256_file(path: &Path) -> anyhow::Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(cntqc::calibration::records::sha256_hex(&bytes))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

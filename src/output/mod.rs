@@ -56,6 +56,8 @@ pub enum OutputError {
         #[source]
         cause: std::io::Error,
     },
+    #[error("{}: cannot read ({message}). Fix: run the case again (cntqc sweep case DIR CASE --force)", path.display())]
+    Read { path: PathBuf, message: String },
     #[error("{}: cannot draw ({message})", path.display())]
     Draw { path: PathBuf, message: String },
     #[error("morphology output: {0}")]

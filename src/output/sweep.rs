@@ -99,11 +99,40 @@ pub struct CaseRow {
 }
 
 fn read_parquet(path: &Path) -> Result<DataFrame, OutputError> {
-    let file = std::fs::File::open(path).map_err(|cause| OutputError::Write {
+    let fail = |message: String| OutputError::Read {
         path: path.to_owned(),
-        cause,
-    })?;
-    Ok(ParquetReader::new(file).finish()?)
+        message,
+    };
+    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    ParquetReader::new(file)
+        .finish()
+        .map_err(|e| fail(e.to_string()))
+}
+
+/// The rows of `morphology.parquet`: (step, that wall's morphology).
+fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputError> {
+    let step = f64s(morph, "step")?;
+    let wall = f64s(morph, "wall")?;
+    let amp = f64s(morph, "amplitude_a")?;
+    let rms = f64s(morph, "rms_deviation_a")?;
+    let wave = f64s(morph, "wave_number")?;
+    let lambda = f64s(morph, "axial_wavelength_a")?;
+    let hel = f64s(morph, "helicity")?;
+    Ok((0..step.len())
+        .map(|i| {
+            (
+                step[i].unwrap_or(f64::NAN),
+                WallMorphology {
+                    wall: wall[i].unwrap_or(0.0) as usize,
+                    amplitude_a: amp[i].unwrap_or(0.0),
+                    rms_deviation_a: rms[i].unwrap_or(0.0),
+                    wave_number: wave[i].unwrap_or(0.0) as usize,
+                    axial_wavelength_a: lambda[i],
+                    helicity: hel[i].unwrap_or(0.0),
+                },
+            )
+        })
+        .collect())
 }
 
 fn f64s(df: &DataFrame, name: &str) -> Result<Vec<Option<f64>>, OutputError> {
@@ -151,12 +180,12 @@ impl CaseRow {
         }
         let dir = root.join(&case.run_dir);
         let prov_path = dir.join("provenance.json");
-        let text = std::fs::read_to_string(&prov_path).map_err(|cause| OutputError::Write {
+        let read_fail = |message: String| OutputError::Read {
             path: prov_path.clone(),
-            cause,
-        })?;
-        let prov: Value = serde_json::from_str(&text)
-            .map_err(|e| OutputError::Morphology(format!("{}: {e}", prov_path.display())))?;
+            message,
+        };
+        let text = std::fs::read_to_string(&prov_path).map_err(|e| read_fail(e.to_string()))?;
+        let prov: Value = serde_json::from_str(&text).map_err(|e| read_fail(e.to_string()))?;
         let s = &prov["summary"];
         let num = |k: &str| s.get(k).and_then(Value::as_f64);
         row.kind = serde_json::from_value(s["load_kind"].clone()).ok();
@@ -177,10 +206,21 @@ impl CaseRow {
         };
         let loads = f64s(&steps, column)?;
         let steps_index = f64s(&steps, "step")?;
-        let morph = read_parquet(&dir.join("morphology.parquet"))?;
+        let walls = wall_rows(&read_parquet(&dir.join("morphology.parquet"))?)?;
         // The phases are classified again from the walls' morphologies with today's
         // criteria (a run's own `phase` column keeps the criteria it ran with).
-        let phases = reclassify(&morph, &steps_index)?;
+        let criteria = Criteria::default();
+        let phases: Vec<String> = steps_index
+            .iter()
+            .map(|&s| {
+                let at_step: Vec<WallMorphology> = walls
+                    .iter()
+                    .filter(|(step, _)| Some(*step) == s)
+                    .map(|(_, w)| w.clone())
+                    .collect();
+                classify(&at_step, &criteria).roman().to_string()
+            })
+            .collect();
         let at = |pred: &dyn Fn(&str) -> bool| {
             loads
                 .iter()
@@ -201,51 +241,22 @@ impl CaseRow {
         }
         row.phase_sequence = Some(seq.join("-"));
 
-        let step = f64s(&morph, "step")?;
-        let wall = f64s(&morph, "wall")?;
-        let wave = f64s(&morph, "wave_number")?;
-        let lambda = f64s(&morph, "axial_wavelength_a")?;
-        let amp = f64s(&morph, "amplitude_a")?;
-        let last_step = step.iter().flatten().copied().reduce(f64::max);
-        let outer = wall.iter().flatten().copied().reduce(f64::max);
-        if let (Some(ls), Some(ow)) = (last_step, outer) {
-            if let Some(i) = (0..step.len()).find(|&i| step[i] == Some(ls) && wall[i] == Some(ow)) {
-                row.outer_wave_number = wave[i].map(|w| w as u64);
-                row.outer_axial_wavelength_a = lambda[i];
-                row.outer_amplitude_a = amp[i];
-            }
+        // The outer wall at the last state.
+        let last = walls
+            .iter()
+            .map(|(s, _)| *s)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if let Some((_, w)) = walls
+            .iter()
+            .filter(|(s, _)| *s == last)
+            .max_by_key(|(_, w)| w.wall)
+        {
+            row.outer_wave_number = Some(w.wave_number as u64);
+            row.outer_axial_wavelength_a = w.axial_wavelength_a;
+            row.outer_amplitude_a = Some(w.amplitude_a);
         }
         Ok(row)
     }
-}
-
-/// The phase of every step in `steps` from the per-wall rows of `morphology.parquet`.
-fn reclassify(morph: &DataFrame, steps: &[Option<f64>]) -> Result<Vec<String>, OutputError> {
-    let step = f64s(morph, "step")?;
-    let wall = f64s(morph, "wall")?;
-    let amp = f64s(morph, "amplitude_a")?;
-    let rms = f64s(morph, "rms_deviation_a")?;
-    let wave = f64s(morph, "wave_number")?;
-    let lambda = f64s(morph, "axial_wavelength_a")?;
-    let hel = f64s(morph, "helicity")?;
-    let criteria = Criteria::default();
-    Ok(steps
-        .iter()
-        .map(|&s| {
-            let walls: Vec<WallMorphology> = (0..step.len())
-                .filter(|&i| step[i] == s)
-                .map(|i| WallMorphology {
-                    wall: wall[i].unwrap_or(0.0) as usize,
-                    amplitude_a: amp[i].unwrap_or(0.0),
-                    rms_deviation_a: rms[i].unwrap_or(0.0),
-                    wave_number: wave[i].unwrap_or(0.0) as usize,
-                    axial_wavelength_a: lambda[i],
-                    helicity: hel[i].unwrap_or(0.0),
-                })
-                .collect();
-            classify(&walls, &criteria).roman().to_string()
-        })
-        .collect())
 }
 
 /// The report's table.

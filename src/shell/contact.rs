@@ -83,6 +83,31 @@ impl RollerSet {
         area_per_atom: f64,
         lj: LennardJones,
     ) -> Result<Self, ContactError> {
+        if !(radius_a.is_finite()
+            && radius_a > 0.0
+            && area_per_atom.is_finite()
+            && area_per_atom > 0.0)
+        {
+            return Err(ContactError::Roller {
+                index: 0,
+                message: format!(
+                    "radius {radius_a} A and area per atom {area_per_atom} A^2 must be positive"
+                ),
+            });
+        }
+        Self {
+            rollers: Vec::new(),
+            radius_a,
+            density: 1.0 / area_per_atom,
+            kernel: CylinderPotential::new(lj, radius_a, false)?,
+            r_cut: lj.r_cut,
+        }
+        .with_rollers(rollers)
+    }
+
+    /// The same rollers' kind (radius, lattice, law, and its tabulated kernel) at the
+    /// positions `rollers` instead.
+    pub fn with_rollers(mut self, rollers: Vec<Roller>) -> Result<Self, ContactError> {
         for (index, r) in rollers.iter().enumerate() {
             let bad = |message: &str| {
                 Err(ContactError::Roller {
@@ -97,25 +122,8 @@ impl RollerSet {
                 return bad("direction must be a unit vector");
             }
         }
-        if !(radius_a.is_finite()
-            && radius_a > 0.0
-            && area_per_atom.is_finite()
-            && area_per_atom > 0.0)
-        {
-            return Err(ContactError::Roller {
-                index: 0,
-                message: format!(
-                    "radius {radius_a} A and area per atom {area_per_atom} A^2 must be positive"
-                ),
-            });
-        }
-        Ok(Self {
-            rollers,
-            radius_a,
-            density: 1.0 / area_per_atom,
-            kernel: CylinderPotential::new(lj, radius_a, false)?,
-            r_cut: lj.r_cut,
-        })
+        self.rollers = rollers;
+        Ok(self)
     }
 
     pub fn rollers(&self) -> &[Roller] {
@@ -128,7 +136,7 @@ impl RollerSet {
     /// The gap at which the point-roller kernel vanishes (A): where a roller laid across a
     /// wall rests (crossed surfaces touch in a patch whose gap grows quadratically, so the
     /// contact energy is stationary where Phi_R of the contact gap is zero, the Derjaguin
-    /// approximation; tests/shell_contact.rs checks it on a (10,10) wall to 0.01 A).
+    /// approximation; tests/shell_contact.rs checks it on a (10,10) wall to 0.02 A).
     pub fn rest_gap(&self) -> f64 {
         let (mut lo, mut hi) = (1.0, self.r_cut);
         if self.kernel.eval(lo).0 <= 0.0 {
@@ -208,25 +216,5 @@ impl RollerSet {
             }
         }
         out
-    }
-
-    /// The smallest gap between any wall quadrature point and any roller surface at load
-    /// `lambda` (A; infinite without points within the cutoff): a contact check.
-    pub fn min_gap(&self, walls: &[Wall], locals: &[Vec<f64>], lambda: f64) -> f64 {
-        let mut m = f64::INFINITY;
-        for (w, wall) in walls.iter().enumerate() {
-            for e in 0..wall.elements().len() {
-                let xe = wall.gather(e, &locals[w]);
-                for qp in wall.element_points(e) {
-                    let x: Vec3 = (0..NODES).map(|k| xe[k] * qp.value[k]).sum();
-                    for r in &self.rollers {
-                        if let Some((h, _)) = self.gap(x, r.point_at(lambda), r.direction) {
-                            m = m.min(h);
-                        }
-                    }
-                }
-            }
-        }
-        m
     }
 }

@@ -354,8 +354,9 @@ pub fn four_point_rollers(
         )));
     }
     let z_mid = 0.5 * (zmin + zmax);
-    let probe = RollerSet::new(Vec::new(), radius_a, area_per_atom, lj)?;
-    let gap = probe.rest_gap();
+    // The kernel is tabulated once: first for the rest gap, then for the rollers placed.
+    let set = RollerSet::new(Vec::new(), radius_a, area_per_atom, lj)?;
+    let gap = set.rest_gap();
     let roller = |x: f64, z: f64, moving: bool| Roller {
         point: Vec3::new(x, 0.0, z),
         direction: Vec3::new(0.0, 1.0, 0.0),
@@ -373,7 +374,7 @@ pub fn four_point_rollers(
         roller(up, z_mid - 0.5 * load_span_a, true),
         roller(up, z_mid + 0.5 * load_span_a, true),
     ];
-    Ok(RollerSet::new(rollers, radius_a, area_per_atom, lj)?)
+    Ok(set.with_rollers(rollers)?)
 }
 
 fn at(dofs: &[f64], k: usize) -> Vec3 {

@@ -13,12 +13,7 @@ use cntqc::shell::loads::LoadKind;
 use serde_json::json;
 
 use super::Args;
-use crate::cli::{staging_dir, write_text};
-
-fn sha256_file(path: &Path) -> anyhow::Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(cntqc::calibration::records::sha256_hex(&bytes))
-}
+use crate::cli::{sha256_file, staging_dir, write_text};
 
 fn git_revision() -> String {
     std::process::Command::new("git")
