@@ -131,10 +131,11 @@ fn plan(spec_path: &Path, out: Option<PathBuf>, rebo_file: Option<PathBuf>) -> a
         plan.cases.len(),
         dir.display()
     );
+    let width = plan.cases.iter().map(|c| c.name.len()).max().unwrap_or(0);
     for c in &plan.cases {
         let st = sweep::status(&root, c);
         println!(
-            "  [{:>2}] {:<28} {:<10} key {}",
+            "  [{:>2}] {:<width$} {:<10} key {}",
             c.index,
             c.name,
             st.label(),

@@ -53,11 +53,20 @@ pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 pub(crate) type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 pub(crate) fn draw(path: &Path, f: impl FnOnce(&Area) -> DrawResult) -> Result<(), OutputError> {
+    draw_sized(path, (1000, 900), f)
+}
+
+/// [`draw`] on a canvas of `size` pixels (width, height).
+pub(crate) fn draw_sized(
+    path: &Path,
+    size: (u32, u32),
+    f: impl FnOnce(&Area) -> DrawResult,
+) -> Result<(), OutputError> {
     let fail = |e: Box<dyn std::error::Error>| OutputError::Plot {
         path: path.to_owned(),
         message: e.to_string(),
     };
-    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
+    let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(e.into()))?;
     f(&root).map_err(fail)?;
     root.present().map_err(|e| fail(e.into()))

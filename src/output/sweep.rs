@@ -22,7 +22,9 @@ use plotters::prelude::*;
 use polars::prelude::*;
 use serde_json::Value;
 
-use super::plots::{draw, draw_axes, draw_legend, range, Area, DrawResult, FAMILY, GREEN, GREY};
+use super::plots::{
+    draw_axes, draw_legend, draw_sized, range, Area, DrawResult, FAMILY, GREEN, GREY,
+};
 use super::OutputError;
 use crate::morphology::{classify, Criteria, WallMorphology};
 use crate::shell::loads::LoadKind;
@@ -433,6 +435,7 @@ pub fn line_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
 }
 
 /// The distinct loads of the rows, in plan order, each with its kind.
+/// The rows per load, in plan order, and the bridge types the sweep crosses them with.
 fn load_groups(rows: &[CaseRow]) -> Vec<(String, LoadKind, Vec<&CaseRow>)> {
     let mut out: Vec<(String, LoadKind, Vec<&CaseRow>)> = Vec::new();
     for r in rows {
@@ -445,8 +448,50 @@ fn load_groups(rows: &[CaseRow]) -> Vec<(String, LoadKind, Vec<&CaseRow>)> {
     out
 }
 
+/// The bridge types of the rows in plan order (none: only non-bridged cases).
+fn bridge_types(rows: &[CaseRow]) -> Vec<Option<&str>> {
+    let mut types: Vec<Option<&str>> = Vec::new();
+    for r in rows {
+        if let Some(t) = r.case.bridge_type.as_deref() {
+            if !types.contains(&Some(t)) {
+                types.push(Some(t));
+            }
+        }
+    }
+    if types.is_empty() {
+        types.push(None);
+    }
+    types
+}
+
+/// Points grouped by density (x), in increasing x: (x, mean, min, max, count). Several
+/// points at one density are the runs of a seed ensemble.
+fn by_density(points: &[(f64, f64)]) -> Vec<(f64, f64, f64, f64, usize)> {
+    let mut sorted = points.to_vec();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<(f64, f64, f64, f64, usize)> = Vec::new();
+    for (x, y) in sorted {
+        match out.last_mut() {
+            Some(g) if g.0 == x => {
+                g.1 += y;
+                g.2 = g.2.min(y);
+                g.3 = g.3.max(y);
+                g.4 += 1;
+            }
+            _ => out.push((x, y, y, y, 1)),
+        }
+    }
+    for g in &mut out {
+        g.1 /= g.4 as f64;
+    }
+    out
+}
+
 type Extract = fn(&CaseRow) -> Option<f64>;
 
+/// One panel per load (rows) and bridge type (columns), the non-bridged case of a load in
+/// every column of its row; the panels of one load share their axes, so that the types
+/// compare by eye.
 fn draw_panels(
     root: &Area,
     title: &str,
@@ -458,94 +503,113 @@ fn draw_panels(
 ) -> DrawResult {
     let root = root.titled(title, (FAMILY, 22))?;
     let groups = load_groups(rows);
-    let panels = root.split_evenly((groups.len().max(1), 1));
-    for ((load, kind, members), panel) in groups.iter().zip(panels.iter()) {
+    let types = bridge_types(rows);
+    let panels = root.split_evenly((groups.len().max(1), types.len()));
+    let mut panels = panels.iter();
+    for (load, kind, all) in &groups {
         let (f, u) = unit(*kind);
-        let pts = |e: Extract| -> Vec<(f64, f64)> {
+        let in_type = |ty: Option<&str>| -> Vec<&CaseRow> {
+            all.iter()
+                .copied()
+                .filter(|r| r.case.bridge_type.is_none() || r.case.bridge_type.as_deref() == ty)
+                .collect()
+        };
+        let pts = |members: &[&CaseRow], e: Extract| -> Vec<(f64, f64)> {
             members
                 .iter()
                 .filter_map(|r| e(r).map(|v| (100.0 * r.case.density, v * f)))
                 .collect()
         };
-        let x = range(members.iter().map(|r| 100.0 * r.case.density));
+        let x = range(all.iter().map(|r| 100.0 * r.case.density));
         let y = range(
             series
                 .iter()
-                .flat_map(|s| pts(s.2).into_iter().map(|p| p.1))
+                .flat_map(|s| pts(all, s.2).into_iter().map(|p| p.1))
                 .chain(
-                    members
-                        .iter()
+                    all.iter()
                         .filter_map(|r| r.max_load.map(|m| m * f))
                         .filter(|_| fits),
                 ),
         );
-        let mut chart = ChartBuilder::on(panel)
-            .caption(
-                if load == kind.id() {
-                    load.clone()
-                } else {
-                    format!("{load} ({})", kind.id())
-                },
-                (FAMILY, 18),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x.clone(), y.clone())?;
-        draw_axes(&mut chart, "bridge density (%)", &format!("{y_name}: {u}"))?;
-        for &(name, color, e) in series {
-            let p = pts(e);
-            if p.is_empty() {
-                continue;
+        for &ty in &types {
+            let Some(panel) = panels.next() else { break };
+            let members = in_type(ty);
+            let mut caption = if load == kind.id() {
+                load.clone()
+            } else {
+                format!("{load} ({})", kind.id())
+            };
+            if let Some(ty) = ty {
+                caption = format!("{caption}, {ty}");
             }
-            if fits {
-                chart
-                    .draw_series(p.iter().map(|&q| Circle::new(q, 5, color.filled())))?
-                    .label(name)
-                    .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
-                if let Some((a, b)) = line_fit(&p) {
+            let mut chart = ChartBuilder::on(panel)
+                .caption(caption, (FAMILY, 18))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(80)
+                .build_cartesian_2d(x.clone(), y.clone())?;
+            draw_axes(&mut chart, "bridge density (%)", &format!("{y_name}: {u}"))?;
+            for &(name, color, e) in series {
+                let p = pts(&members, e);
+                if p.is_empty() {
+                    continue;
+                }
+                let groups = by_density(&p);
+                if groups.iter().any(|g| g.4 > 1) {
+                    // Seed ensembles: every run (hollow), the spread (bar) and the mean.
+                    chart.draw_series(p.iter().map(|&q| Circle::new(q, 3, color)))?;
+                    chart.draw_series(groups.iter().filter(|g| g.4 > 1).map(|g| {
+                        PathElement::new([(g.0, g.2), (g.0, g.3)], color.stroke_width(2))
+                    }))?;
+                }
+                let means: Vec<(f64, f64)> = groups.iter().map(|g| (g.0, g.1)).collect();
+                if fits {
                     chart
-                        .draw_series(LineSeries::new(
-                            [(x.start, a + b * x.start), (x.end, a + b * x.end)],
-                            color.stroke_width(2),
-                        ))?
-                        .label(format!(
-                            "  fit: {} + {} x",
-                            super::table::significant(a, 3),
-                            super::table::significant(b, 3)
-                        ))
+                        .draw_series(means.iter().map(|&q| Circle::new(q, 5, color.filled())))?
+                        .label(name)
+                        .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
+                    if let Some((a, b)) = line_fit(&p) {
+                        chart
+                            .draw_series(LineSeries::new(
+                                [(x.start, a + b * x.start), (x.end, a + b * x.end)],
+                                color.stroke_width(2),
+                            ))?
+                            .label(format!(
+                                "  fit: {} + {} x",
+                                super::table::significant(a, 3),
+                                super::table::significant(b, 3)
+                            ))
+                            .legend(move |(x, y)| {
+                                PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                            });
+                    }
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(means.clone(), color.stroke_width(2)))?
+                        .label(name)
                         .legend(move |(x, y)| {
                             PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
                         });
+                    chart.draw_series(means.iter().map(|&q| Circle::new(q, 5, color.filled())))?;
                 }
-            } else {
-                let mut p = p;
-                p.sort_by(|a, b| a.0.total_cmp(&b.0));
-                chart
-                    .draw_series(LineSeries::new(p.clone(), color.stroke_width(2)))?
-                    .label(name)
-                    .legend(move |(x, y)| {
-                        PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
-                chart.draw_series(p.iter().map(|&q| Circle::new(q, 5, color.filled())))?;
             }
+            if fits {
+                // The largest load reached: an onset above it was not seen.
+                let reached: Vec<(f64, f64)> = members
+                    .iter()
+                    .filter_map(|r| r.max_load.map(|m| (100.0 * r.case.density, m * f)))
+                    .collect();
+                chart
+                    .draw_series(
+                        reached
+                            .iter()
+                            .map(|&q| Cross::new(q, 6, GREY.stroke_width(2))),
+                    )?
+                    .label("largest load reached")
+                    .legend(|(x, y)| Cross::new((x + 10, y), 6, GREY.stroke_width(2)));
+            }
+            draw_legend(&mut chart)?;
         }
-        if fits {
-            // The largest load reached: an onset above it was not seen.
-            let reached: Vec<(f64, f64)> = members
-                .iter()
-                .filter_map(|r| r.max_load.map(|m| (100.0 * r.case.density, m * f)))
-                .collect();
-            chart
-                .draw_series(
-                    reached
-                        .iter()
-                        .map(|&q| Cross::new(q, 6, GREY.stroke_width(2))),
-                )?
-                .label("largest load reached")
-                .legend(|(x, y)| Cross::new((x + 10, y), 6, GREY.stroke_width(2)));
-        }
-        draw_legend(&mut chart)?;
     }
     Ok(())
 }
@@ -588,7 +652,8 @@ pub fn write(plan: &Plan, dir: &Path) -> Result<(Vec<CaseRow>, PathBuf), OutputE
         ("onset of Yoshimura (III)", RED, |r| r.onset_yoshimura),
     ];
     let title = format!("sweep {}: phase boundaries", plan.name);
-    draw(&partial.join("phase_diagram.png"), |root| {
+    let size = (1000 * bridge_types(&rows).len() as u32, 900);
+    draw_sized(&partial.join("phase_diagram.png"), size, |root| {
         draw_panels(root, &title, &rows, &phases, paper_load, "load", true)
     })?;
     let rig: [(&str, RGBColor, Extract); 3] = [
@@ -599,7 +664,7 @@ pub fn write(plan: &Plan, dir: &Path) -> Result<(Vec<CaseRow>, PathBuf), OutputE
         }),
     ];
     let title = format!("sweep {}: rigidity against bridge density", plan.name);
-    draw(&partial.join("rigidity.png"), |root| {
+    draw_sized(&partial.join("rigidity.png"), size, |root| {
         draw_panels(root, &title, &rows, &rig, paper_rigidity, "rigidity", false)
     })?;
     if out.exists() {
@@ -620,5 +685,38 @@ mod tests {
         assert!((a - 1.0).abs() < 1e-12 && (b - 0.5).abs() < 1e-12);
         assert!(line_fit(&pts[..1]).is_none());
         assert!(line_fit(&[(1.0, 0.0), (1.0, 2.0)]).is_none());
+    }
+
+    #[test]
+    fn each_bridge_type_gets_a_column_and_the_non_bridged_case_joins_every_one() {
+        let case = |index: usize, ty: Option<&str>, density: f64| Case {
+            index,
+            name: format!("c{index}"),
+            load: "torsion".into(),
+            load_kind: "torsion".into(),
+            bridge_type: ty.map(str::to_string),
+            density,
+            seed: None,
+            scene: PathBuf::new(),
+            run_dir: PathBuf::new(),
+            key: String::new(),
+        };
+        let rows: Vec<CaseRow> = [
+            case(0, None, 0.0),
+            case(1, Some("sp3"), 0.02),
+            case(2, Some("sp2_parallel"), 0.02),
+            case(3, Some("sp3"), 0.04),
+        ]
+        .iter()
+        .map(|c| CaseRow::empty(c, Status::Missing))
+        .collect();
+        assert_eq!(bridge_types(&rows), [Some("sp3"), Some("sp2_parallel")]);
+        assert_eq!(bridge_types(&rows[..1]), [None]);
+    }
+
+    #[test]
+    fn seed_runs_at_one_density_become_mean_and_spread() {
+        let g = by_density(&[(2.0, 3.0), (0.0, 1.0), (2.0, 5.0), (2.0, 4.0)]);
+        assert_eq!(g, [(0.0, 1.0, 1.0, 1.0, 1), (2.0, 4.0, 3.0, 5.0, 3)]);
     }
 }
