@@ -8,25 +8,37 @@
 //! samples, so that a bent or Euler-buckled axis is not counted as ripple; the ring-local
 //! radial deviation is d_ij = |p_ij - c_j| - mean_i |p_ij - c_j|. With n samples around,
 //! d is analysed by a 2-D discrete Fourier transform over (around, along), the axial
-//! direction Hann-windowed (the wall is not periodic along its axis):
+//! direction Hann-windowed (the wall is not periodic along its axis).
+//!
+//! The field splits into its axially uniform part u_i = mean_j d_ij (the ovalisation of a
+//! bent tube, the Brazier flattening, and the mean of one-signed dimples: a cross-section
+//! the same all along) and the periodic part r_ij = d_ij - u_i, which carries ripples and
+//! the Yoshimura pattern:
 //!
 //! - `amplitude_a`: the largest half peak-to-peak of d over the rings (A);
-//! - `wave_number`: the circumferential mode m >= 2 with the most power (m = 0 and 1 are
-//!   removed by the ring mean and centre);
+//! - `uniform_amplitude_a`: the half peak-to-peak of u (A);
+//! - `periodic_amplitude_a`: the largest half peak-to-peak of r over the rings (A);
+//! - `wave_number`: the circumferential mode m >= 2 of r with the most power at axial modes
+//!   q != 0 (m = 0 and 1 are removed by the ring mean and centre);
 //! - `axial_wavelength_a`: free length / q for the axial mode q >= 1 with the most power at
-//!   that m (`None` when q = 0 dominates: a pattern uniform along the axis);
+//!   that m (`None` when r vanishes: a pattern uniform along the axis);
 //! - `helicity`: (P(m, +q) - P(m, -q)) / (P(m, +q) + P(m, -q)) at the dominant (m, q):
 //!   +-1 for a single helical family (torsion ripples), 0 for a standing or diamond pattern
 //!   (two families of opposite hand).
 //!
-//! Phase, from the wall with the largest amplitude (walls that are only ovalised, an axially
-//! uniform m = 2 such as the Brazier flattening of a bent tube, are passed over: that is a
-//! uniform deformation): I if that amplitude is below
-//! [`Criteria::ripple_amplitude_a`]; III if it is buckled, has an axial wave and the two
-//! hands carry comparable power (|helicity| < [`Criteria::diamond_helicity`]), and the
-//! buckled walls cover the circumference (the dominant mode m >= 3: a diamond pattern runs
-//! all around); II otherwise. These are heuristics on the 2-D spectrum, not the paper's
-//! (visual) classification; the numbers are reported so that other criteria can be applied.
+//! Why the split: on a bent tube the ovalisation and the axial mean of the inward dimples
+//! of a Yoshimura pattern put most of the power into (m = 2, q = 0), so the dominant mode
+//! of d alone reads a diamond-buckled wall as merely ovalised (it did, for the 2 % sp3 tube
+//! bent to 0.025 nm^-1, until this split; `calibration/cntqc_calib/wall_map.py` draws the
+//! field).
+//!
+//! Phase, from the wall with the largest periodic amplitude (a uniform deformation of the
+//! cross-section, such as ovalisation, is phase I however large): I if that amplitude is
+//! below [`Criteria::ripple_amplitude_a`]; III if it has an axial wave whose two hands
+//! carry comparable power (|helicity| < [`Criteria::diamond_helicity`]) and the dominant
+//! mode m >= 3 (a diamond pattern runs across the circumference); II otherwise. These are
+//! heuristics on the 2-D spectrum, not the paper's (visual) classification; the numbers are
+//! reported so that other criteria can be applied.
 
 use crate::math::Vec3;
 use crate::shell::{ShellError, Tube};
@@ -34,7 +46,7 @@ use crate::shell::{ShellError, Tube};
 /// Thresholds of the phase classification.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Criteria {
-    /// Ripple amplitude above which a wall counts as buckled (A).
+    /// Periodic amplitude above which a wall counts as buckled (A).
     pub ripple_amplitude_a: f64,
     /// |helicity| below which the pattern counts as two families of opposite hand.
     pub diamond_helicity: f64,
@@ -56,18 +68,13 @@ pub struct WallMorphology {
     pub amplitude_a: f64,
     /// RMS of d over the analysed part of the wall (A).
     pub rms_deviation_a: f64,
+    /// Of the axially uniform part u (A; module documentation).
+    pub uniform_amplitude_a: f64,
+    /// Of the periodic part r (A): what [`classify`] reads.
+    pub periodic_amplitude_a: f64,
     pub wave_number: usize,
     pub axial_wavelength_a: Option<f64>,
     pub helicity: f64,
-}
-
-impl WallMorphology {
-    /// An axially uniform wave number 2 (the Brazier flattening of a bent tube): a
-    /// uniform deformation of the cross-section, not a ripple, so [`classify`] passes over
-    /// it.
-    pub fn is_ovalisation(&self) -> bool {
-        self.wave_number == 2 && self.axial_wavelength_a.is_none()
-    }
 }
 
 /// Phase of a tube's morphology.
@@ -127,18 +134,29 @@ pub fn analyse_field(
     length_a: f64,
     wall: usize,
 ) -> WallMorphology {
-    let amplitude_a = (0..nb)
-        .map(|j| {
-            let ring = &d[j * na..(j + 1) * na];
-            let (lo, hi) = ring
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
-                    (l.min(x), h.max(x))
-                });
-            0.5 * (hi - lo)
-        })
-        .fold(0.0, f64::max);
+    let half_spread = |ring: &[f64]| {
+        let (lo, hi) = ring
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            });
+        0.5 * (hi - lo)
+    };
+    let amplitude_a = d.chunks(na).map(half_spread).fold(0.0, f64::max);
     let rms_deviation_a = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+    // The axially uniform part and the periodic rest.
+    let mut uniform = vec![0.0; na];
+    for ring in d.chunks(na) {
+        for (u, x) in uniform.iter_mut().zip(ring) {
+            *u += x / nb.max(1) as f64;
+        }
+    }
+    let r: Vec<f64> = d
+        .chunks(na)
+        .flat_map(|ring| ring.iter().zip(&uniform).map(|(x, u)| x - u))
+        .collect();
+    let uniform_amplitude_a = half_spread(&uniform);
+    let periodic_amplitude_a = r.chunks(na).map(half_spread).fold(0.0, f64::max);
     // Hann window along the axis.
     let window: Vec<f64> = (0..nb)
         .map(|j| {
@@ -149,8 +167,8 @@ pub fn analyse_field(
             }
         })
         .collect();
-    // Power P(m, q), m = 2..=na/2 around, q = -(nb/2)..=nb/2 along (signed: the hand), by
-    // a separable transform: around each ring first, then along the axis per m.
+    // Power P(m, q) of r, m = 2..=na/2 around, q = -(nb/2)..=nb/2 along (signed: the hand),
+    // by a separable transform: around each ring first, then along the axis per m.
     let qmax = (nb / 2) as i64;
     let mmax = na / 2;
     let tau = 2.0 * std::f64::consts::PI;
@@ -168,7 +186,7 @@ pub fn analyse_field(
                     let (mut re, mut im) = (0.0, 0.0);
                     for i in 0..na {
                         let (sn, cs) = wa[(m * i) % na];
-                        let v = d[j * na + i] * window[j];
+                        let v = r[j * na + i] * window[j];
                         re += v * cs;
                         im -= v * sn;
                     }
@@ -177,6 +195,7 @@ pub fn analyse_field(
                 .collect()
         })
         .collect();
+    // by_m: the power at q != 0 (the windowed r keeps a little q = 0 power; it is uniform).
     let mut by_m = vec![0.0; mmax + 1];
     let mut table = vec![vec![0.0; (2 * qmax + 1) as usize]; mmax + 1];
     for (m, row) in table.iter_mut().enumerate().skip(2) {
@@ -190,27 +209,27 @@ pub fn analyse_field(
             }
             let p = re * re + im * im;
             row[(q + qmax) as usize] = p;
-            by_m[m] += p;
+            if q != 0 {
+                by_m[m] += p;
+            }
         }
     }
     let wave_number = (2..=mmax)
         .max_by(|&a, &b| by_m[a].total_cmp(&by_m[b]))
         .unwrap_or(0);
-    let (axial_wavelength_a, helicity) = if wave_number >= 2 {
+    // (r is zero up to round-off for a field uniform along the axis.)
+    let periodic = periodic_amplitude_a > 1e-12 + 1e-9 * amplitude_a;
+    let (axial_wavelength_a, helicity) = if wave_number >= 2 && periodic {
         let row = &table[wave_number];
         let at = |q: i64| row[(q + qmax) as usize];
-        let best_q = (0..=qmax)
+        let best_q = (1..=qmax)
             .max_by(|&a, &b| (at(a) + at(-a)).total_cmp(&(at(b) + at(-b))))
-            .unwrap_or(0);
-        if best_q == 0 {
-            (None, 0.0)
-        } else {
-            let (plus, minus) = (at(best_q), at(-best_q));
-            (
-                Some(length_a / best_q as f64),
-                (plus - minus) / (plus + minus).max(1e-300),
-            )
-        }
+            .unwrap_or(1);
+        let (plus, minus) = (at(best_q), at(-best_q));
+        (
+            Some(length_a / best_q as f64),
+            (plus - minus) / (plus + minus).max(1e-300),
+        )
     } else {
         (None, 0.0)
     };
@@ -218,6 +237,8 @@ pub fn analyse_field(
         wall,
         amplitude_a,
         rms_deviation_a,
+        uniform_amplitude_a,
+        periodic_amplitude_a,
         wave_number,
         axial_wavelength_a,
         helicity,
@@ -228,12 +249,11 @@ pub fn analyse_field(
 pub fn classify(walls: &[WallMorphology], criteria: &Criteria) -> Phase {
     let Some(worst) = walls
         .iter()
-        .filter(|w| !w.is_ovalisation())
-        .max_by(|a, b| a.amplitude_a.total_cmp(&b.amplitude_a))
+        .max_by(|a, b| a.periodic_amplitude_a.total_cmp(&b.periodic_amplitude_a))
     else {
         return Phase::Uniform;
     };
-    if worst.amplitude_a < criteria.ripple_amplitude_a {
+    if worst.periodic_amplitude_a < criteria.ripple_amplitude_a {
         Phase::Uniform
     } else if worst.axial_wavelength_a.is_some()
         && worst.helicity.abs() < criteria.diamond_helicity
@@ -351,8 +371,8 @@ mod tests {
             length,
             0,
         );
-        assert_eq!((oval.wave_number, oval.axial_wavelength_a), (2, None));
-        assert!(oval.is_ovalisation() && oval.amplitude_a > 0.4);
+        assert_eq!(oval.axial_wavelength_a, None);
+        assert!(oval.uniform_amplitude_a > 0.49 && oval.periodic_amplitude_a < 1e-12);
         assert_eq!(
             classify(std::slice::from_ref(&oval), &Criteria::default()),
             Phase::Uniform
@@ -367,11 +387,47 @@ mod tests {
             length,
             1,
         );
-        assert!(!wave.is_ovalisation(), "{wave:?}");
+        assert_eq!((wave.wave_number, wave.axial_wavelength_a), (2, Some(60.0)));
         assert_eq!(
             classify(&[oval, wave], &Criteria::default()),
             Phase::Rippling
         );
+    }
+
+    #[test]
+    fn dimples_on_the_compressed_side_of_an_ovalised_wall_are_a_diamond_pattern() {
+        // As on the outer wall of a bent tube (wall_map.py's picture): inward dimples at
+        // theta = 0, 5 along; two flanking rows at +-0.8 rad half a wave out of step; and
+        // the Brazier ovalisation. The dimples' axial mean and the ovalisation put most of
+        // the power of d into (m = 2, q = 0), which alone would read as ovalisation.
+        let (na, nb, length) = (48, 60, 300.0);
+        let near = |t: f64, c: f64, w: f64| {
+            let a = (t - c + PI).rem_euclid(2.0 * PI) - PI;
+            (-(a / w).powi(2)).exp()
+        };
+        let f = |t: f64, s: f64| {
+            let wave = (2.0 * PI * 5.0 * s).cos();
+            -1.5 * near(t, 0.0, 0.35) * (1.0 + wave)
+                - 1.0 * (near(t, 0.8, 0.3) + near(t, -0.8, 0.3)) * (1.0 - wave)
+                + 1.2 * (2.0 * t).cos()
+        };
+        let d = field(na, nb, f);
+        let w = analyse_field(&d, na, nb, length, 9);
+        assert!(w.uniform_amplitude_a > 1.0, "{w:?}");
+        assert!(w.periodic_amplitude_a > 1.0, "{w:?}");
+        assert!(w.wave_number >= 3, "{w:?}");
+        assert_eq!(w.axial_wavelength_a, Some(60.0));
+        assert!(w.helicity.abs() < 0.1, "{w:?}");
+        assert_eq!(classify(&[w], &Criteria::default()), Phase::Yoshimura);
+        // Without the dimples: the same ovalisation, phase I.
+        let oval = analyse_field(
+            &field(na, nb, |t, _| 1.2 * (2.0 * t).cos()),
+            na,
+            nb,
+            length,
+            9,
+        );
+        assert_eq!(classify(&[oval], &Criteria::default()), Phase::Uniform);
     }
 
     #[test]

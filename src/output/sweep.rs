@@ -120,15 +120,36 @@ fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputErro
     let wave = f64s(morph, "wave_number")?;
     let lambda = f64s(morph, "axial_wavelength_a")?;
     let hel = f64s(morph, "helicity")?;
+    // Runs made before the uniform / periodic split lack the two columns: there, an axially
+    // uniform m = 2 counts as ovalisation (periodic part 0) and anything else as periodic,
+    // which is how they were classified.
+    let split = morph.column("periodic_amplitude_a").is_ok();
+    let (uniform, periodic) = if split {
+        (
+            f64s(morph, "uniform_amplitude_a")?,
+            f64s(morph, "periodic_amplitude_a")?,
+        )
+    } else {
+        (vec![None; step.len()], vec![None; step.len()])
+    };
     Ok((0..step.len())
         .map(|i| {
+            let amplitude_a = amp[i].unwrap_or(0.0);
+            let wave_number = wave[i].unwrap_or(0.0) as usize;
+            let oval = wave_number == 2 && lambda[i].is_none();
             (
                 step[i].unwrap_or(f64::NAN),
                 WallMorphology {
                     wall: wall[i].unwrap_or(0.0) as usize,
-                    amplitude_a: amp[i].unwrap_or(0.0),
+                    amplitude_a,
                     rms_deviation_a: rms[i].unwrap_or(0.0),
-                    wave_number: wave[i].unwrap_or(0.0) as usize,
+                    uniform_amplitude_a: uniform[i].unwrap_or(f64::NAN),
+                    periodic_amplitude_a: periodic[i].unwrap_or(if oval {
+                        0.0
+                    } else {
+                        amplitude_a
+                    }),
+                    wave_number,
                     axial_wavelength_a: lambda[i],
                     helicity: hel[i].unwrap_or(0.0),
                 },
