@@ -10,27 +10,32 @@
 //! d is analysed by a 2-D discrete Fourier transform over (around, along), the axial
 //! direction Hann-windowed (the wall is not periodic along its axis).
 //!
-//! The field splits into its axially uniform part u_i = mean_j d_ij (the ovalisation of a
-//! bent tube, the Brazier flattening, and the mean of one-signed dimples: a cross-section
-//! the same all along) and the periodic part r_ij = d_ij - u_i, which carries ripples and
-//! the Yoshimura pattern:
+//! The field splits into its axially smooth part s_ij (per angle i, the least-squares
+//! quadratic in the axial position: the ovalisation of a bent tube, the Brazier flattening,
+//! with its growth from the grips, and the mean of one-signed dimples) and the periodic
+//! rest r_ij = d_ij - s_ij, which carries ripples and the Yoshimura pattern:
 //!
 //! - `amplitude_a`: the largest half peak-to-peak of d over the rings (A);
-//! - `uniform_amplitude_a`: the half peak-to-peak of u (A);
-//! - `periodic_amplitude_a`: the largest half peak-to-peak of r over the rings (A);
-//! - `wave_number`: the circumferential mode m >= 2 of r with the most power at axial modes
-//!   q != 0 (m = 0 and 1 are removed by the ring mean and centre);
-//! - `axial_wavelength_a`: free length / q for the axial mode q >= 1 with the most power at
-//!   that m (`None` when r vanishes: a pattern uniform along the axis);
+//! - `smooth_amplitude_a`: the same of s (A);
+//! - `periodic_amplitude_a`: the same of r (A), what the phase reads;
+//! - `wave_number`: the circumferential mode m >= 2 of r with the most power at the axial
+//!   modes 2 <= |q| < nb/2 (m = 0 and 1 are removed by the ring mean and, half of m = 1, by
+//!   the centre; fewer than two waves along the length are no pattern, and q = 1 is where
+//!   the smooth part's remainder and the window's leakage land); when r vanishes, the
+//!   dominant mode of s (2 for an ovalisation);
+//! - `axial_wavelength_a`: the analysed length (first to last ring) / q for the axial mode
+//!   q >= 2 with the most power at that m (`None` when r vanishes: a pattern uniform along
+//!   the axis); below the phase threshold these describe the imperfection, not a pattern;
 //! - `helicity`: (P(m, +q) - P(m, -q)) / (P(m, +q) + P(m, -q)) at the dominant (m, q):
 //!   +-1 for a single helical family (torsion ripples), 0 for a standing or diamond pattern
 //!   (two families of opposite hand).
 //!
 //! Why the split: on a bent tube the ovalisation and the axial mean of the inward dimples
-//! of a Yoshimura pattern put most of the power into (m = 2, q = 0), so the dominant mode
-//! of d alone reads a diamond-buckled wall as merely ovalised (it did, for the 2 % sp3 tube
-//! bent to 0.025 nm^-1, until this split; `calibration/cntqc_calib/wall_map.py` draws the
-//! field).
+//! of a Yoshimura pattern put most of the power of d into (m = 2, q = 0), so the dominant
+//! mode of d alone reads a diamond-buckled wall as merely ovalised (it did, for the 2 % sp3
+//! tube bent to 0.025 nm^-1); and the ovalisation grows from the clamped ends, so removing
+//! only its axial mean would leave a q = 1 "ripple" (`calibration/cntqc_calib/wall_map.py`
+//! draws the field). Both cases are unit tests below.
 //!
 //! Phase, from the wall with the largest periodic amplitude (a uniform deformation of the
 //! cross-section, such as ovalisation, is phase I however large): I if that amplitude is
@@ -68,8 +73,8 @@ pub struct WallMorphology {
     pub amplitude_a: f64,
     /// RMS of d over the analysed part of the wall (A).
     pub rms_deviation_a: f64,
-    /// Of the axially uniform part u (A; module documentation).
-    pub uniform_amplitude_a: f64,
+    /// Of the axially smooth part s (A; module documentation).
+    pub smooth_amplitude_a: f64,
     /// Of the periodic part r (A): what [`classify`] reads.
     pub periodic_amplitude_a: f64,
     pub wave_number: usize,
@@ -105,9 +110,13 @@ pub struct Morphology {
 }
 
 impl Morphology {
-    /// The largest ripple amplitude over the walls (A).
-    pub fn max_amplitude_a(&self) -> f64 {
-        self.walls.iter().map(|w| w.amplitude_a).fold(0.0, f64::max)
+    /// The largest ripple amplitude over the walls: of the periodic part, which the phase
+    /// reads (A).
+    pub fn max_ripple_a(&self) -> f64 {
+        self.walls
+            .iter()
+            .map(|w| w.periodic_amplitude_a)
+            .fold(0.0, f64::max)
     }
 }
 
@@ -142,20 +151,23 @@ pub fn analyse_field(
             });
         0.5 * (hi - lo)
     };
+    let na = na.max(1);
     let amplitude_a = d.chunks(na).map(half_spread).fold(0.0, f64::max);
     let rms_deviation_a = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
-    // The axially uniform part and the periodic rest.
-    let mut uniform = vec![0.0; na];
-    for ring in d.chunks(na) {
-        for (u, x) in uniform.iter_mut().zip(ring) {
-            *u += x / nb.max(1) as f64;
+    // The smooth part: per angle, the least-squares quadratic in the axial coordinate
+    // (orthonormal basis of 1, x, x^2 over the rings by Gram-Schmidt); the periodic rest.
+    let basis = smooth_basis(nb);
+    let mut smooth = vec![0.0; na * nb];
+    for i in 0..na {
+        for e in &basis {
+            let c: f64 = (0..nb).map(|j| d[j * na + i] * e[j]).sum();
+            for j in 0..nb {
+                smooth[j * na + i] += c * e[j];
+            }
         }
     }
-    let r: Vec<f64> = d
-        .chunks(na)
-        .flat_map(|ring| ring.iter().zip(&uniform).map(|(x, u)| x - u))
-        .collect();
-    let uniform_amplitude_a = half_spread(&uniform);
+    let r: Vec<f64> = d.iter().zip(&smooth).map(|(x, s)| x - s).collect();
+    let smooth_amplitude_a = smooth.chunks(na).map(half_spread).fold(0.0, f64::max);
     let periodic_amplitude_a = r.chunks(na).map(half_spread).fold(0.0, f64::max);
     // Hann window along the axis.
     let window: Vec<f64> = (0..nb)
@@ -167,8 +179,8 @@ pub fn analyse_field(
             }
         })
         .collect();
-    // Power P(m, q) of r, m = 2..=na/2 around, q = -(nb/2)..=nb/2 along (signed: the hand),
-    // by a separable transform: around each ring first, then along the axis per m.
+    // Power P(m, q), m = 2..=na/2 around, q = -(nb/2)..=nb/2 along (signed: the hand), by a
+    // separable transform: around each ring first, then along the axis per m.
     let qmax = (nb / 2) as i64;
     let mmax = na / 2;
     let tau = 2.0 * std::f64::consts::PI;
@@ -179,70 +191,112 @@ pub fn analyse_field(
             .collect()
     };
     let (wa, wb) = (twiddles(na), twiddles(nb));
-    let around: Vec<Vec<(f64, f64)>> = (0..nb)
-        .map(|j| {
-            (0..=mmax)
-                .map(|m| {
-                    let (mut re, mut im) = (0.0, 0.0);
-                    for i in 0..na {
-                        let (sn, cs) = wa[(m * i) % na];
-                        let v = r[j * na + i] * window[j];
-                        re += v * cs;
-                        im -= v * sn;
-                    }
-                    (re, im)
-                })
-                .collect()
-        })
-        .collect();
-    // by_m: the power at q != 0 (the windowed r keeps a little q = 0 power; it is uniform).
-    let mut by_m = vec![0.0; mmax + 1];
-    let mut table = vec![vec![0.0; (2 * qmax + 1) as usize]; mmax + 1];
-    for (m, row) in table.iter_mut().enumerate().skip(2) {
-        for q in -qmax..=qmax {
-            let (mut re, mut im) = (0.0, 0.0);
-            for (j, a) in around.iter().enumerate() {
-                let (sn, cs) = wb[(q * j as i64).rem_euclid(nb as i64) as usize];
-                // (a.0 + i a.1) (cs - i sn)
-                re += a[m].0 * cs + a[m].1 * sn;
-                im += a[m].1 * cs - a[m].0 * sn;
-            }
-            let p = re * re + im * im;
-            row[(q + qmax) as usize] = p;
-            if q != 0 {
-                by_m[m] += p;
+    let spectrum = |f: &[f64]| -> Vec<Vec<f64>> {
+        let around: Vec<Vec<(f64, f64)>> = (0..nb)
+            .map(|j| {
+                (0..=mmax)
+                    .map(|m| {
+                        let (mut re, mut im) = (0.0, 0.0);
+                        for i in 0..na {
+                            let (sn, cs) = wa[(m * i) % na];
+                            let v = f[j * na + i] * window[j];
+                            re += v * cs;
+                            im -= v * sn;
+                        }
+                        (re, im)
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut table = vec![vec![0.0; (2 * qmax + 1) as usize]; mmax + 1];
+        for (m, row) in table.iter_mut().enumerate().skip(2) {
+            for q in -qmax..=qmax {
+                let (mut re, mut im) = (0.0, 0.0);
+                for (j, a) in around.iter().enumerate() {
+                    let (sn, cs) = wb[(q * j as i64).rem_euclid(nb as i64) as usize];
+                    // (a.0 + i a.1) (cs - i sn)
+                    re += a[m].0 * cs + a[m].1 * sn;
+                    im += a[m].1 * cs - a[m].0 * sn;
+                }
+                row[(q + qmax) as usize] = re * re + im * im;
             }
         }
-    }
-    let wave_number = (2..=mmax)
-        .max_by(|&a, &b| by_m[a].total_cmp(&by_m[b]))
-        .unwrap_or(0);
-    // (r is zero up to round-off for a field uniform along the axis.)
-    let periodic = periodic_amplitude_a > 1e-12 + 1e-9 * amplitude_a;
-    let (axial_wavelength_a, helicity) = if wave_number >= 2 && periodic {
-        let row = &table[wave_number];
-        let at = |q: i64| row[(q + qmax) as usize];
-        let best_q = (1..=qmax)
+        table
+    };
+    // The axial modes of a pattern: at least two waves over the analysed length (q = 1 is
+    // where the smooth part's remainder and the window's leakage land), below the Nyquist
+    // bin (whose two hands are one bin).
+    let q_hi = ((nb.saturating_sub(1)) / 2) as i64;
+    let periodic = periodic_amplitude_a > 1e-12 + 1e-9 * amplitude_a && q_hi >= 2;
+    let dominant_m = |table: &[Vec<f64>], qs: &[i64]| -> usize {
+        (2..=mmax)
+            .max_by(|&a, &b| {
+                let p = |m: usize| {
+                    qs.iter()
+                        .map(|&q| table[m][(q + qmax) as usize])
+                        .sum::<f64>()
+                };
+                p(a).total_cmp(&p(b))
+            })
+            .unwrap_or(0)
+    };
+    let (wave_number, axial_wavelength_a, helicity) = if periodic {
+        let table = spectrum(&r);
+        let qs: Vec<i64> = (2..=q_hi).flat_map(|q| [q, -q]).collect();
+        let m = dominant_m(&table, &qs);
+        let at = |q: i64| table[m][(q + qmax) as usize];
+        let best_q = (2..=q_hi)
             .max_by(|&a, &b| (at(a) + at(-a)).total_cmp(&(at(b) + at(-b))))
-            .unwrap_or(1);
+            .unwrap_or(2);
         let (plus, minus) = (at(best_q), at(-best_q));
         (
+            m,
             Some(length_a / best_q as f64),
             (plus - minus) / (plus + minus).max(1e-300),
         )
     } else {
-        (None, 0.0)
+        // Nothing periodic: the wave number of the smooth part (2 for an ovalisation).
+        let table = spectrum(&smooth);
+        let qs: Vec<i64> = (-qmax..=qmax).collect();
+        (dominant_m(&table, &qs), None, 0.0)
     };
     WallMorphology {
         wall,
         amplitude_a,
         rms_deviation_a,
-        uniform_amplitude_a,
+        smooth_amplitude_a,
         periodic_amplitude_a,
         wave_number,
         axial_wavelength_a,
         helicity,
     }
+}
+
+/// Orthonormal vectors over `nb` rings spanning 1, x and x^2 (x from -1 to 1 along the
+/// axis), fewer when there are fewer rings.
+fn smooth_basis(nb: usize) -> Vec<Vec<f64>> {
+    let x: Vec<f64> = (0..nb)
+        .map(|j| {
+            if nb > 1 {
+                2.0 * j as f64 / (nb - 1) as f64 - 1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut basis: Vec<Vec<f64>> = Vec::new();
+    for k in 0..3.min(nb) {
+        let mut v: Vec<f64> = x.iter().map(|x| x.powi(k as i32)).collect();
+        for e in &basis {
+            let c: f64 = v.iter().zip(e).map(|(a, b)| a * b).sum();
+            v.iter_mut().zip(e).for_each(|(a, b)| *a -= c * b);
+        }
+        let n = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if n > 1e-12 {
+            basis.push(v.into_iter().map(|a| a / n).collect());
+        }
+    }
+    basis
 }
 
 /// The phase of a tube from its walls' morphologies ([`Criteria`]; module documentation).
@@ -371,8 +425,8 @@ mod tests {
             length,
             0,
         );
-        assert_eq!(oval.axial_wavelength_a, None);
-        assert!(oval.uniform_amplitude_a > 0.49 && oval.periodic_amplitude_a < 1e-12);
+        assert_eq!((oval.wave_number, oval.axial_wavelength_a), (2, None));
+        assert!(oval.smooth_amplitude_a > 0.49 && oval.periodic_amplitude_a < 1e-12);
         assert_eq!(
             classify(std::slice::from_ref(&oval), &Criteria::default()),
             Phase::Uniform
@@ -395,6 +449,29 @@ mod tests {
     }
 
     #[test]
+    fn an_ovalisation_growing_from_the_grips_stays_uniform_deformation() {
+        // The Brazier flattening of a bent tube between clamped ends: zero at the grips,
+        // full in the middle, and a slight tilt. Removing only its axial mean would leave
+        // a one-wave "ripple" of up to 0.4 A with P(+1) = P(-1): a false phase II.
+        let (na, nb, length) = (48, 60, 300.0);
+        let f = |t: f64, s: f64| {
+            let x = 2.0 * s - 1.0;
+            0.6 * (1.0 - x * x) * (1.0 + 0.1 * x) * (2.0 * t).cos()
+        };
+        let w = analyse_field(&field(na, nb, f), na, nb, length, 9);
+        assert!(w.smooth_amplitude_a > 0.55, "{w:?}");
+        // What the quadratic leaves is the profile's cubic part: 0.02 A.
+        assert!(w.periodic_amplitude_a < 0.03, "{w:?}");
+        assert_eq!(classify(&[w], &Criteria::default()), Phase::Uniform);
+        // A growing ovalisation plus an m = 2 wave of 6 along: the wave is found.
+        let g = |t: f64, s: f64| f(t, s) + 0.15 * (2.0 * t).cos() * (2.0 * PI * 6.0 * s).cos();
+        let w = analyse_field(&field(na, nb, g), na, nb, length, 9);
+        assert_eq!((w.wave_number, w.axial_wavelength_a), (2, Some(50.0)));
+        assert!((w.periodic_amplitude_a - 0.15).abs() < 0.02, "{w:?}");
+        assert_eq!(classify(&[w], &Criteria::default()), Phase::Rippling);
+    }
+
+    #[test]
     fn dimples_on_the_compressed_side_of_an_ovalised_wall_are_a_diamond_pattern() {
         // As on the outer wall of a bent tube (wall_map.py's picture): inward dimples at
         // theta = 0, 5 along; two flanking rows at +-0.8 rad half a wave out of step; and
@@ -413,7 +490,7 @@ mod tests {
         };
         let d = field(na, nb, f);
         let w = analyse_field(&d, na, nb, length, 9);
-        assert!(w.uniform_amplitude_a > 1.0, "{w:?}");
+        assert!(w.smooth_amplitude_a > 1.0, "{w:?}");
         assert!(w.periodic_amplitude_a > 1.0, "{w:?}");
         assert!(w.wave_number >= 3, "{w:?}");
         assert_eq!(w.axial_wavelength_a, Some(60.0));

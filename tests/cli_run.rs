@@ -86,7 +86,7 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
     let morph = std::fs::read_to_string(out.join("morphology.csv")).unwrap();
     assert_eq!(
         morph.lines().next().unwrap(),
-        "step,load,wall,amplitude_a,rms_deviation_a,uniform_amplitude_a,periodic_amplitude_a,wave_number,axial_wavelength_a,helicity"
+        "step,load,wall,amplitude_a,rms_deviation_a,smooth_amplitude_a,periodic_amplitude_a,wave_number,axial_wavelength_a,helicity"
     );
     assert_eq!(morph.lines().count(), 1 + 4 * 2);
     let rows: Vec<Vec<String>> = csv

@@ -12,14 +12,18 @@ and the local axis instead (the ripple of PHYSICS.md section 6, global bending r
 - r_ij = |(p_ij - c_j) projected normal to t_j|, deviation d_ij = r_ij - mean_i r_ij (the
   centre is the mean of the points, so it follows half of an m = 1 part of the radius: a
   sideways shift of the section is not ripple);
+- s_j = the arc length of the centre line (A), so that wavelengths near the turned ends of
+  a bent tube are not foreshortened;
 - theta_ij = the angle (-180 to 180 degrees) of that projection from the +x direction
   (projected normal to t_j): the four-point scenes press from +x and the bending scenes
   compress +x, so theta = 0, the middle of each panel, is the compressed side and +-180
   degrees the stretched one.
 
-The PNG shows d (A, a diverging colour scale symmetric about zero) against z (nm) and
+The PNG shows d (A, a diverging colour scale symmetric about zero) against s (nm) and
 theta (degrees), one panel per recorded step; `--csv` writes the same field as a long table
-(step, z_a, theta_deg, deviation_a) for pandas or polars.
+(step, s_a, theta_deg, deviation_a) for pandas or polars. d holds the ovalisation too;
+`src/morphology.rs` classifies the phase from d without its axially smooth part, and its
+analysis skips the clamped end rows, which the map shows.
 """
 
 from __future__ import annotations
@@ -29,7 +33,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +53,10 @@ class Snapshot:
 def _array(text: str, name: str, path: Path) -> str:
     m = re.search(r"<DataArray[^>]*" + name + r"[^>]*>(.*?)</DataArray>", text, re.S)
     if m is None:
-        raise WallMapError(f"{path}: no DataArray {name!r}; is it a `cntqc run` snapshot?")
+        raise WallMapError(
+            f"{path}: no DataArray {name!r}; the file is truncated or not a `cntqc run` "
+            "snapshot (rerun the scene with output.vtu_every > 0)"
+        )
     return m.group(1)
 
 
@@ -95,8 +101,8 @@ def wall_grid(snap: Snapshot, wall: int, path: Path = Path("?")) -> np.ndarray:
 
 
 def ripple_field(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(z of each row, theta (nb, na) in degrees from +x in (-180, 180], deviation (nb, na)
-    in A)."""
+    """(arc length s of each row along the centre line (A), theta (nb, na) in degrees from +x
+    in (-180, 180], deviation (nb, na) in A)."""
     c = grid.mean(axis=1)
     t = np.gradient(c, axis=0)
     t /= np.linalg.norm(t, axis=1, keepdims=True)
@@ -110,7 +116,8 @@ def ripple_field(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     theta = np.degrees(
         np.arctan2(np.einsum("jik,jk->ji", rel, e2), np.einsum("jik,jk->ji", rel, e1))
     )
-    return c[:, 2], theta, r - r.mean(axis=1, keepdims=True)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+    return s, theta, r - r.mean(axis=1, keepdims=True)
 
 
 def regular_theta(theta: np.ndarray, dev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,9 +147,9 @@ def snapshots(run_dir: Path) -> dict[int, Path]:
 
 
 def _atomic(path: Path, write) -> None:
+    """`write(tmp)`, then rename tmp to `path` (no partial file under the final name)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -161,15 +168,15 @@ def plot(fields, title: str, out: Path) -> None:
     fig, axes = plt.subplots(
         len(fields), 1, figsize=(11, 1.2 + 1.9 * len(fields)), squeeze=False, sharex=True
     )
-    for ax, (label, z, theta, dev) in zip(axes[:, 0], fields):
+    for ax, (label, s, theta, dev) in zip(axes[:, 0], fields):
         th, dv = regular_theta(theta, dev)
-        m = ax.pcolormesh(z / 10.0, th, dv.T, cmap="RdBu_r", vmin=-vmax, vmax=vmax,
+        m = ax.pcolormesh(s / 10.0, th, dv.T, cmap="RdBu_r", vmin=-vmax, vmax=vmax,
                           shading="nearest")
         ax.set_ylabel("theta (deg)")
         ax.set_yticks([-180, -90, 0, 90, 180])
         ax.set_title(label, fontsize=10, loc="left")
-    axes[-1, 0].set_xlabel("z (nm)")
-    fig.colorbar(m, ax=axes[:, 0], label="ripple: radius - row mean (A)", shrink=0.9)
+    axes[-1, 0].set_xlabel("s: arc length along the centre line (nm)")
+    fig.colorbar(m, ax=axes[:, 0], label="deviation: radius - row mean (A)", shrink=0.9)
     fig.suptitle(title, fontsize=11)
     _atomic(out, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
@@ -202,19 +209,20 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for s in steps:
             snap = read_vtu(snaps[s])
-            z, theta, dev = ripple_field(wall_grid(snap, a.wall, snaps[s]))
+            arc, theta, dev = ripple_field(wall_grid(snap, a.wall, snaps[s]))
             amp = float(np.abs(dev).max())
-            fields.append((f"step {s}: max |ripple| {amp:.3f} A", z, theta, dev))
-            for j in range(len(z)):
-                for i in range(theta.shape[1]):
-                    rows.append((s, z[j], theta[j, i], dev[j, i]))
+            fields.append((f"step {s}: max |deviation| {amp:.3f} A", arc, theta, dev))
+            if a.csv:
+                for j in range(len(arc)):
+                    for i in range(theta.shape[1]):
+                        rows.append((s, arc[j], theta[j, i], dev[j, i]))
         out = a.out or a.run_dir / "wall_map.png"
         wall = "outer wall" if a.wall == -1 else f"wall {a.wall}"
         plot(fields, f"{a.run_dir.name}: {wall}, unrolled (theta = 0 at +x)", out)
         if a.csv:
             def write_csv(tmp):
                 with open(tmp, "w") as f:
-                    f.write("step,z_a,theta_deg,deviation_a\n")
+                    f.write("step,s_a,theta_deg,deviation_a\n")
                     for r in rows:
                         f.write(f"{r[0]},{r[1]:.6f},{r[2]:.4f},{r[3]:.6e}\n")
             _atomic(a.csv, write_csv)

@@ -8,14 +8,15 @@ from cntqc_calib import wall_map
 
 
 def bent_wall(na=48, nb=80, radius=30.0, length=400.0, bend_radius=900.0, ripple=None):
-    """Rows of a tube of `radius` whose axis is an arc of `bend_radius` in the x-z plane
-    (curving towards -x), with an optional radial ripple(theta, s) added (theta from +x)."""
+    """Rows of a tube of `radius` whose axis is an arc of `bend_radius` in the x-z plane,
+    curving towards +x (so +x is the compressed, inner side, as in cntqc's bending scenes),
+    with an optional radial ripple(theta, s) added (theta from +x, s the arc length)."""
     s = np.linspace(0.0, length, nb)
     phi = (s - length / 2) / bend_radius
-    centre = np.stack([bend_radius * (np.cos(phi) - 1.0), np.zeros(nb),
+    centre = np.stack([bend_radius * (1.0 - np.cos(phi)), np.zeros(nb),
                        bend_radius * np.sin(phi)], axis=1)
-    tangent = np.stack([-np.sin(phi), np.zeros(nb), np.cos(phi)], axis=1)
-    e1 = np.stack([np.cos(phi), np.zeros(nb), np.sin(phi)], axis=1)  # normal to t, "+x"
+    tangent = np.stack([np.sin(phi), np.zeros(nb), np.cos(phi)], axis=1)
+    e1 = np.stack([np.cos(phi), np.zeros(nb), -np.sin(phi)], axis=1)  # normal to t, "+x"
     e2 = np.cross(tangent, e1)
     theta = 2 * np.pi * np.arange(na) / na
     r = radius + (ripple(theta[None, :], s[:, None]) if ripple else 0.0 * theta[None, :])
@@ -30,7 +31,8 @@ def test_a_bent_tube_without_ripple_maps_to_zero():
     # The straight-axis radius of the snapshot would deviate by about R^2/(2 R_b) ~ tens of
     # A here; about the local axis the ripple is zero up to the central-difference tangent.
     assert np.abs(dev).max() < 1e-3
-    assert np.all(np.diff(z) > 0)
+    # The arc length of the centre line (summed chords), not the z of the chord.
+    assert np.allclose(z, np.linspace(0.0, 400.0, 80), rtol=0, atol=1e-3)
 
 
 def test_a_ripple_on_the_compressed_side_is_recovered_with_its_angle():
@@ -62,10 +64,16 @@ def test_a_ripple_on_the_compressed_side_is_recovered_with_its_angle():
     assert np.abs(dev - want).max() < 0.02 * amp
     j, i = np.unravel_index(np.argmax(np.abs(dev)), dev.shape)
     assert abs(theta[j, i]) < 20.0
-    # Regular angle grid: the same field, sampled in increasing angle.
+    # Regular angle grid: the field at the grid's angles (linear interpolation between the
+    # columns, each 7.5 degrees apart).
     grid, reg = wall_map.regular_theta(theta, dev)
     assert np.all(np.diff(grid) > 0) and grid[0] > -180 and grid[-1] < 180
-    assert np.abs(reg).max() <= np.abs(dev).max() + 1e-12
+    at_grid = ripple(np.radians(grid)[None, :], s[:, None])
+    at_grid = at_grid - at_grid.mean(axis=1, keepdims=True)
+    cos, sin = np.cos(np.radians(grid)), np.sin(np.radians(grid))
+    for basis in (cos, sin):
+        at_grid -= 0.5 * np.outer(at_grid @ basis / (basis @ basis), basis)
+    assert np.abs(reg - at_grid).max() < 0.05 * amp
 
 
 def write_vtu(path, grids):
@@ -109,7 +117,7 @@ def test_reads_the_grid_of_each_wall_from_a_snapshot_and_plots(tmp_path):
     assert wall_map.main([str(run), "--csv", str(tmp_path / "f.csv")]) == 0
     assert (run / "wall_map.png").stat().st_size > 0
     rows = (tmp_path / "f.csv").read_text().splitlines()
-    assert rows[0] == "step,z_a,theta_deg,deviation_a"
+    assert rows[0] == "step,s_a,theta_deg,deviation_a"
     assert len(rows) == 1 + 2 * 10 * 40
     assert wall_map.main([str(run), "--steps", "3"]) == 2
 
@@ -123,7 +131,8 @@ def test_a_truncated_snapshot_or_an_empty_run_is_named(tmp_path, capsys):
     text = path.read_text()
     path.write_text(text[: len(text) // 2])
     assert wall_map.main([str(run)]) == 2
-    assert "step_0000.vtu" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "step_0000.vtu" in err and "truncated" in err
     assert not (run / "wall_map.png").exists()
     empty = tmp_path / "empty"
     empty.mkdir()

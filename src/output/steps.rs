@@ -80,7 +80,7 @@ pub fn frame(
                 "ripple_amplitude_max_a".into(),
                 morphology
                     .iter()
-                    .map(Morphology::max_amplitude_a)
+                    .map(Morphology::max_ripple_a)
                     .collect::<Vec<f64>>(),
             ),
         ],
@@ -89,7 +89,7 @@ pub fn frame(
 }
 
 /// The per-wall morphology of every recorded state, one row per (state, wall): `step`,
-/// `load`, `wall` (0 = innermost), `amplitude_a`, `rms_deviation_a`, `uniform_amplitude_a`,
+/// `load`, `wall` (0 = innermost), `amplitude_a`, `rms_deviation_a`, `smooth_amplitude_a`,
 /// `periodic_amplitude_a`, `wave_number`, `axial_wavelength_a` (empty when the pattern is
 /// uniform along the axis), `helicity`
 /// ([`crate::morphology`]).
@@ -117,7 +117,7 @@ pub fn morphology_frame(
             col_u("wall", &|(_, w)| w.wall as u64),
             col_f("amplitude_a", &|(_, w)| w.amplitude_a),
             col_f("rms_deviation_a", &|(_, w)| w.rms_deviation_a),
-            col_f("uniform_amplitude_a", &|(_, w)| w.uniform_amplitude_a),
+            col_f("smooth_amplitude_a", &|(_, w)| w.smooth_amplitude_a),
             col_f("periodic_amplitude_a", &|(_, w)| w.periodic_amplitude_a),
             col_u("wave_number", &|(_, w)| w.wave_number as u64),
             Column::new(

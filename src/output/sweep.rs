@@ -120,13 +120,13 @@ fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputErro
     let wave = f64s(morph, "wave_number")?;
     let lambda = f64s(morph, "axial_wavelength_a")?;
     let hel = f64s(morph, "helicity")?;
-    // Runs made before the uniform / periodic split lack the two columns: there, an axially
+    // Runs made before the smooth / periodic split lack the two columns: there, an axially
     // uniform m = 2 counts as ovalisation (periodic part 0) and anything else as periodic,
-    // which is how they were classified.
+    // which is how they were classified then (the report says which runs these are).
     let split = morph.column("periodic_amplitude_a").is_ok();
-    let (uniform, periodic) = if split {
+    let (smooth, periodic) = if split {
         (
-            f64s(morph, "uniform_amplitude_a")?,
+            f64s(morph, "smooth_amplitude_a")?,
             f64s(morph, "periodic_amplitude_a")?,
         )
     } else {
@@ -143,7 +143,7 @@ fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputErro
                     wall: wall[i].unwrap_or(0.0) as usize,
                     amplitude_a,
                     rms_deviation_a: rms[i].unwrap_or(0.0),
-                    uniform_amplitude_a: uniform[i].unwrap_or(f64::NAN),
+                    smooth_amplitude_a: smooth[i].unwrap_or(f64::NAN),
                     periodic_amplitude_a: periodic[i].unwrap_or(if oval {
                         0.0
                     } else {
@@ -456,7 +456,7 @@ pub fn line_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
 }
 
 /// The distinct loads of the rows, in plan order, each with its kind.
-/// The rows per load, in plan order, and the bridge types the sweep crosses them with.
+/// The rows per load, in plan order.
 fn load_groups(rows: &[CaseRow]) -> Vec<(String, LoadKind, Vec<&CaseRow>)> {
     let mut out: Vec<(String, LoadKind, Vec<&CaseRow>)> = Vec::new();
     for r in rows {

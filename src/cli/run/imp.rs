@@ -148,7 +148,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 r.reaction,
                 kind.reaction_unit(),
                 morphology.phase.roman(),
-                morphology.max_amplitude_a(),
+                morphology.max_ripple_a(),
                 r.iterations,
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
