@@ -98,6 +98,9 @@ pub struct CaseRow {
     pub outer_amplitude_a: Option<f64>,
     pub total_seconds: Option<f64>,
     pub threads: Option<u64>,
+    /// The run's morphology predates the smooth / periodic split (`src/morphology.rs`):
+    /// its phases come from the per-wall numbers it recorded.
+    pub legacy_morphology: Option<bool>,
 }
 
 fn read_parquet(path: &Path) -> Result<DataFrame, OutputError> {
@@ -111,8 +114,11 @@ fn read_parquet(path: &Path) -> Result<DataFrame, OutputError> {
         .map_err(|e| fail(e.to_string()))
 }
 
-/// The rows of `morphology.parquet`: (step, that wall's morphology).
-fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputError> {
+/// The rows of `morphology.parquet`: (step, that wall's morphology), and whether the file
+/// predates the smooth / periodic split.
+type WallRows = (Vec<(f64, WallMorphology)>, bool);
+
+fn wall_rows(morph: &DataFrame) -> Result<WallRows, OutputError> {
     let step = f64s(morph, "step")?;
     let wall = f64s(morph, "wall")?;
     let amp = f64s(morph, "amplitude_a")?;
@@ -132,7 +138,7 @@ fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputErro
     } else {
         (vec![None; step.len()], vec![None; step.len()])
     };
-    Ok((0..step.len())
+    let rows = (0..step.len())
         .map(|i| {
             let amplitude_a = amp[i].unwrap_or(0.0);
             let wave_number = wave[i].unwrap_or(0.0) as usize;
@@ -155,7 +161,8 @@ fn wall_rows(morph: &DataFrame) -> Result<Vec<(f64, WallMorphology)>, OutputErro
                 },
             )
         })
-        .collect())
+        .collect();
+    Ok((rows, !split))
 }
 
 fn f64s(df: &DataFrame, name: &str) -> Result<Vec<Option<f64>>, OutputError> {
@@ -191,6 +198,7 @@ impl CaseRow {
             outer_amplitude_a: None,
             total_seconds: None,
             threads: None,
+            legacy_morphology: None,
         }
     }
 
@@ -229,7 +237,8 @@ impl CaseRow {
         };
         let loads = f64s(&steps, column)?;
         let steps_index = f64s(&steps, "step")?;
-        let walls = wall_rows(&read_parquet(&dir.join("morphology.parquet"))?)?;
+        let (walls, legacy) = wall_rows(&read_parquet(&dir.join("morphology.parquet"))?)?;
+        row.legacy_morphology = Some(legacy);
         // The phases are classified again from the walls' morphologies with today's
         // criteria (a run's own `phase` column keeps the criteria it ran with).
         let criteria = Criteria::default();
@@ -371,6 +380,14 @@ pub fn frame(rows: &[CaseRow]) -> Result<DataFrame, OutputError> {
             col_o("outer_amplitude_a", &|r| r.outer_amplitude_a),
             col_o("total_seconds", &|r| r.total_seconds),
             col_o("threads", &|r| r.threads.map(|t| t as f64)),
+            col_s("morphology_analysis", &|r| {
+                match r.legacy_morphology {
+                    Some(true) => "legacy",
+                    Some(false) => "smooth_periodic",
+                    None => "",
+                }
+                .into()
+            }),
         ],
     )?;
     Ok(df)
@@ -419,8 +436,13 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
             (Some(t), None) => format!("{t:.0} s"),
             _ => "-".into(),
         };
+        let legacy = if r.legacy_morphology == Some(true) {
+            " (a)"
+        } else {
+            ""
+        };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {}{legacy} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.case.name,
             r.status.label(),
             load(r.buckling_load),
@@ -434,6 +456,14 @@ pub fn markdown(plan: &Plan, rows: &[CaseRow]) -> String {
             wave,
             time,
         ));
+    }
+    if rows.iter().any(|r| r.legacy_morphology == Some(true)) {
+        s.push_str(
+            "\n(a) Run before the morphology split each wall's deviation into its axially smooth \
+             part and the periodic rest (`src/morphology.rs`): its phases come from the per-wall \
+             numbers it recorded, with an axially uniform m = 2 counted as ovalisation; rerun \
+             it (`cntqc sweep case DIR CASE --force`) for today's analysis.\n",
+        );
     }
     s
 }
