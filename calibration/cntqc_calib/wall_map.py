@@ -29,14 +29,15 @@ analysis skips the clamped end rows, which the map shows.
 from __future__ import annotations
 
 import argparse
-import math
-import os
 import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .bench_metrics import savefig_atomic
+from .cache import write_text_atomic
 
 
 class WallMapError(Exception):
@@ -146,18 +147,6 @@ def snapshots(run_dir: Path) -> dict[int, Path]:
     return found
 
 
-def _atomic(path: Path, write) -> None:
-    """`write(tmp)`, then rename tmp to `path` (no partial file under the final name)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def plot(fields, title: str, out: Path) -> None:
     import matplotlib
 
@@ -166,7 +155,8 @@ def plot(fields, title: str, out: Path) -> None:
 
     vmax = max(float(np.abs(d).max()) for _, _, _, d in fields) or 1.0
     fig, axes = plt.subplots(
-        len(fields), 1, figsize=(11, 1.2 + 1.9 * len(fields)), squeeze=False, sharex=True
+        len(fields), 1, figsize=(11, 1.2 + 1.9 * len(fields)), dpi=110, squeeze=False,
+        sharex=True,
     )
     for ax, (label, s, theta, dev) in zip(axes[:, 0], fields):
         th, dv = regular_theta(theta, dev)
@@ -178,7 +168,8 @@ def plot(fields, title: str, out: Path) -> None:
     axes[-1, 0].set_xlabel("s: arc length along the centre line (nm)")
     fig.colorbar(m, ax=axes[:, 0], label="deviation: radius - row mean (A)", shrink=0.9)
     fig.suptitle(title, fontsize=11)
-    _atomic(out, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    savefig_atomic(fig, out)
     plt.close(fig)
 
 
@@ -206,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             steps = sorted({keys[0], keys[len(keys) // 2], keys[-1]})
         fields = []
-        rows = []
+        rows = ["step,s_a,theta_deg,deviation_a\n"]
         for s in steps:
             snap = read_vtu(snaps[s])
             arc, theta, dev = ripple_field(wall_grid(snap, a.wall, snaps[s]))
@@ -215,17 +206,12 @@ def main(argv: list[str] | None = None) -> int:
             if a.csv:
                 for j in range(len(arc)):
                     for i in range(theta.shape[1]):
-                        rows.append((s, arc[j], theta[j, i], dev[j, i]))
+                        rows.append(f"{s},{arc[j]:.6f},{theta[j, i]:.4f},{dev[j, i]:.6e}\n")
         out = a.out or a.run_dir / "wall_map.png"
         wall = "outer wall" if a.wall == -1 else f"wall {a.wall}"
         plot(fields, f"{a.run_dir.name}: {wall}, unrolled (theta = 0 at +x)", out)
         if a.csv:
-            def write_csv(tmp):
-                with open(tmp, "w") as f:
-                    f.write("step,s_a,theta_deg,deviation_a\n")
-                    for r in rows:
-                        f.write(f"{r[0]},{r[1]:.6f},{r[2]:.4f},{r[3]:.6e}\n")
-            _atomic(a.csv, write_csv)
+            write_text_atomic(a.csv, "".join(rows))
         print(f"wrote {out}" + (f" and {a.csv}" if a.csv else ""))
     except WallMapError as e:
         print(f"error: {e}", file=sys.stderr)
