@@ -152,7 +152,8 @@ pub fn analyse_field(
         0.5 * (hi - lo)
     };
     let na = na.max(1);
-    let amplitude_a = d.chunks(na).map(half_spread).fold(0.0, f64::max);
+    let largest_spread = |f: &[f64]| f.chunks(na).map(half_spread).fold(0.0, f64::max);
+    let amplitude_a = largest_spread(d);
     let rms_deviation_a = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
     // The smooth part: per angle, the least-squares quadratic in the axial coordinate
     // (orthonormal basis of 1, x, x^2 over the rings by Gram-Schmidt); the periodic rest.
@@ -167,8 +168,8 @@ pub fn analyse_field(
         }
     }
     let r: Vec<f64> = d.iter().zip(&smooth).map(|(x, s)| x - s).collect();
-    let smooth_amplitude_a = smooth.chunks(na).map(half_spread).fold(0.0, f64::max);
-    let periodic_amplitude_a = r.chunks(na).map(half_spread).fold(0.0, f64::max);
+    let smooth_amplitude_a = largest_spread(&smooth);
+    let periodic_amplitude_a = largest_spread(&r);
     // Hann window along the axis.
     let window: Vec<f64> = (0..nb)
         .map(|j| {
@@ -348,9 +349,9 @@ pub fn analyse(
                 (skip, nb - skip)
             }
             AxialWindow::Middle(f) => {
-                let last = (nb - 1) as f64;
-                let j0 = ((0.5 - 0.5 * f.clamp(0.0, 1.0)) * last).round() as usize;
-                let j1 = (((0.5 + 0.5 * f.clamp(0.0, 1.0)) * last).round() as usize + 1).min(nb);
+                let (last, half) = ((nb - 1) as f64, 0.5 * f.clamp(0.0, 1.0));
+                let j0 = ((0.5 - half) * last).round() as usize;
+                let j1 = (((0.5 + half) * last).round() as usize + 1).min(nb);
                 (j0, j1.max(j0 + 1))
             }
         };

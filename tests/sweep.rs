@@ -74,10 +74,14 @@ fn setup(name: &str) -> TempDir {
     dir
 }
 
+/// The JSON file at `path`.
+fn read_json(path: impl AsRef<Path>) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn plan(dir: &TempDir) -> Value {
     ok(&cntqc_in(dir.path(), &["sweep", "plan", "tiny.json"]));
-    let text = std::fs::read_to_string(dir.path().join("sweeps/tiny/plan.json")).unwrap();
-    serde_json::from_str(&text).unwrap()
+    read_json(dir.path().join("sweeps/tiny/plan.json"))
 }
 
 fn case_names(plan: &Value) -> Vec<String> {
@@ -122,11 +126,7 @@ fn plan_expands_the_cases_with_their_scenes_and_keys() {
         assert!(!keys[..i].contains(k), "every case has its own key");
     }
     // The scenes are the base scene patched, renamed and given their bridges.
-    let scene: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("sweeps/tiny/scenes/torsion_sp3_1pct.json"))
-            .unwrap(),
-    )
-    .unwrap();
+    let scene = read_json(dir.path().join("sweeps/tiny/scenes/torsion_sp3_1pct.json"));
     assert_eq!(scene["name"], "tiny_torsion_sp3_1pct");
     assert_eq!(scene["loading"]["kind"], "torsion");
     assert!(
@@ -136,11 +136,7 @@ fn plan_expands_the_cases_with_their_scenes_and_keys() {
     assert_eq!(scene["bridges"]["type"], "sp3");
     assert_eq!(scene["bridges"]["density"], 0.01);
     assert_eq!(scene["bridges"]["params"], "paper");
-    let none: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("sweeps/tiny/scenes/compression_none.json"))
-            .unwrap(),
-    )
-    .unwrap();
+    let none = read_json(dir.path().join("sweeps/tiny/scenes/compression_none.json"));
     assert!(none.get("bridges").is_none());
     assert_eq!(none["loading"]["steps"], 3);
     // Planning again changes nothing.
@@ -188,14 +184,10 @@ fn plan_expands_the_cases_with_their_scenes_and_keys() {
         names[..2],
         ["compression_none_seed5", "compression_none_seed6"]
     );
-    let scene: Value = serde_json::from_str(
-        &std::fs::read_to_string(
-            dir.path()
-                .join("sweeps/tiny/scenes/torsion_sp3_1pct_seed6.json"),
-        )
-        .unwrap(),
-    )
-    .unwrap();
+    let scene = read_json(
+        dir.path()
+            .join("sweeps/tiny/scenes/torsion_sp3_1pct_seed6.json"),
+    );
     assert_eq!(scene["imperfection"]["seed"], 6);
     assert_eq!(p3["cases"][7]["seed"], 6);
 }
@@ -236,14 +228,10 @@ fn make_runs_the_cases_resumes_by_key_and_reports() {
     assert_eq!(row[col("rigidity_unit_paper")], "nN");
     // The initial rigidity in nN is the one in eV/A times 1.602.
     let ev: f64 = row[col("initial_rigidity")].parse().unwrap();
-    let prov: Value = serde_json::from_str(
-        &std::fs::read_to_string(
-            dir.path()
-                .join("sweeps/tiny/runs/compression_none/provenance.json"),
-        )
-        .unwrap(),
-    )
-    .unwrap();
+    let prov = read_json(
+        dir.path()
+            .join("sweeps/tiny/runs/compression_none/provenance.json"),
+    );
     let summary = prov["summary"]["initial_rigidity"].as_f64().unwrap();
     assert!(
         (ev - summary).abs() <= 1e-6 * summary.abs(),
@@ -275,11 +263,7 @@ fn make_runs_the_cases_resumes_by_key_and_reports() {
 
     // A run of the same physics under another scene name counts as done (adopted).
     let adopted = dir.path().join("elsewhere.json");
-    let mut scene: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("sweeps/tiny/scenes/compression_none.json"))
-            .unwrap(),
-    )
-    .unwrap();
+    let mut scene = read_json(dir.path().join("sweeps/tiny/scenes/compression_none.json"));
     scene["name"] = "some_other_name".into();
     scene["description"] = "run by hand".into();
     scene["output"]["vtu_every"] = 1.into();
