@@ -34,6 +34,7 @@ fn wall(columns: usize, spans: usize, order: usize) -> Wall {
             ends: AxialEnds::Open,
             length_a: 34.0,
             quadrature: [order, order],
+            grading: None,
         },
     )
     .unwrap()

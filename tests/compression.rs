@@ -131,3 +131,48 @@ fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_wi
     // not negligible, hence `all` in the scene and as the default.
     assert!(share > 0.03 && share < 0.10, "{share}");
 }
+
+/// A clamped (20,20) tube of 4 nm compressed by 1 % in one step, no vdW: its energy on a
+/// mesh of `span` A around and in the middle, with end spans of `end` A if given.
+fn clamped_energy(span: f64, end: Option<f64>) -> (f64, usize) {
+    let json = format!(
+        r#"{{"name": "graded", "walls": [[20, 20]], "length_a": 40.0,
+        "mesh": {{"span_a": {span}, "quadrature": [2, 2] {} }},
+        "vdw": null, "boundary": {{"clamped_rows": 2}},
+        "loading": {{"kind": "compression", "max_strain": 0.01, "steps": 1}},
+        "solver": {{"gradient_rms_tolerance_ev_per_a": 1e-6, "relax_tolerance_ev_per_a": 1e-6,
+                    "max_iterations": 20000, "preconditioner": "shell"}},
+        "output": {{"vtu_every": 0}} }}"#,
+        end.map_or(String::new(), |e| format!(
+            r#", "end_span_a": {e}, "end_zone_a": 12"#
+        ))
+    );
+    let path = Path::new("graded.json");
+    let s = Scene::parse(&json, path).unwrap();
+    let r = run(&s, path);
+    (r.run.records.last().unwrap().energy.total(), r.summary.dofs)
+}
+
+#[test]
+fn graded_ends_resolve_the_boundary_layer_of_a_clamped_edge() {
+    // A clamped edge holds the wall's radius against the Poisson expansion of compression:
+    // a bending boundary layer a few A long (sqrt(R t_b) / (3 (1 - nu^2))^(1/4) = 2.8 A for
+    // R = 13.6 A), which a uniform coarse mesh smears over its first span, stiffening the
+    // tube in proportion to h / L (on the 10-wall 6 nm piece: +1.8 % at 6 A spans, halved
+    // at 12 nm; README). End spans of 1 A remove that error at a few more rows.
+    let (reference, n_ref) = clamped_energy(1.5, Some(0.4));
+    let (uniform, n_uni) = clamped_energy(6.0, None);
+    let (graded, n_gr) = clamped_energy(6.0, Some(1.0));
+    let (fine, n_fine) = clamped_energy(1.5, None);
+    let err = |e: f64| e / reference - 1.0;
+    println!(
+        "clamped (20,20), 4 nm, 1 %: reference (1.5 A, ends 0.4 A, {n_ref} DOFs) {reference:.6} eV; \
+         6 A uniform ({n_uni} DOFs) {:+.3} %, 6 A with 1 A ends ({n_gr} DOFs) {:+.3} %, \
+         1.5 A uniform ({n_fine} DOFs) {:+.3} %",
+        100.0 * err(uniform),
+        100.0 * err(graded),
+        100.0 * err(fine)
+    );
+    assert!(err(uniform) > 0.0 && err(graded).abs() < 0.25 * err(uniform));
+    assert!(err(graded).abs() < err(fine).abs());
+}

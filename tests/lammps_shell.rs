@@ -46,6 +46,7 @@ fn relaxed_dwcnt_spacing_and_vdw_energy_match_lammps_within_2_percent() {
             ends: AxialEnds::Periodic,
             length_a: length,
             quadrature: [2, 2],
+            grading: None,
         };
         let ed = EnergyDensity::new(rebo.clone(), lattice).with_shift_tolerance(SHELL_SHIFT_TOL);
         tubes.push(Wall::new(ed, mesh).unwrap());

@@ -1,7 +1,8 @@
 //! The B-spline wall: geometry of the initial tube, energy gradient against central
 //! differences (element and global level, open and periodic walls), the gradient buffer
 //! contract, and relaxed single-wall tubes against the exact homogeneous tube with a
-//! refinement study (run with `--nocapture` to see the tables).
+//! refinement study (run with `--nocapture` to see the tables); axially graded walls
+//! (exact cylinder, gradient, bad gradings).
 
 mod common;
 
@@ -14,8 +15,8 @@ use cntqc::potential::Rebo;
 use cntqc::shell::wall::NODES;
 use cntqc::shell::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
-    compute_wall_energy_gradient_into, relax_wall, AxialEnds, RelaxOptions, Termination, Wall,
-    WallMesh,
+    compute_wall_energy_gradient_into, relax_wall, AxialEnds, AxialGrading, RelaxOptions,
+    Termination, Wall, WallMesh,
 };
 use common::{relative_deviation, Rng};
 use std::f64::consts::PI;
@@ -51,6 +52,7 @@ fn mesh(columns: usize, spans: usize, ends: AxialEnds, length: f64, q: [usize; 2
         ends,
         length_a: length,
         quadrature: q,
+        grading: None,
     }
 }
 
@@ -435,4 +437,109 @@ fn collapsed_or_overstretched_surfaces_are_errors() {
     let x = w.cylinder(1.6 * ideal_radius(&w), 1.6);
     let e = compute_wall_energy(&w, &x, &mut eta).unwrap_err();
     assert!(e.to_string().contains("material failure"), "{e}");
+}
+
+/// A graded (16-column, (10,10)) wall: spans of 0.75 A at the edges growing to about 3 A
+/// within 6 A of them.
+fn graded_wall(length: f64) -> Wall {
+    let g = AxialGrading::from_lengths(3.0, 0.75, 6.0);
+    let m = WallMesh {
+        grading: Some(g),
+        ..mesh(16, g.spans(length, 3.0), AxialEnds::Open, length, [2, 2])
+    };
+    wall((10, 10), m)
+}
+
+#[test]
+fn a_graded_wall_represents_the_stretched_cylinder_exactly() {
+    let w = graded_wall(30.0);
+    // The reference area: Gauss integrates Z' (quadratic in a span) exactly.
+    let area: f64 = w.points().iter().map(|q| q.weight).sum();
+    assert!((area / w.reference_area() - 1.0).abs() < 1e-13, "{area}");
+    // Spans: h_e at the edges, the mid span largest and near 3 A.
+    let first = w.axial_position(1.0) - w.axial_position(0.0);
+    let spans = w.mesh().axial_spans as f64;
+    let mid = w.axial_position(0.5 * spans + 0.5) - w.axial_position(0.5 * spans - 0.5);
+    println!(
+        "{spans} spans: first {first:.4} A, mid {mid:.4} A, largest {:.4} A",
+        w.spacing()[1]
+    );
+    // The first span averages G' over a span in which it grows: between h_e and half the
+    // mid span.
+    assert!(first > 0.75 && first < 0.5 * mid, "{first}");
+    assert!((mid / 3.0 - 1.0).abs() < 0.05 && w.spacing()[1] <= mid * (1.0 + 1e-12));
+    // The inverse map.
+    for z in [0.0, 0.3, 4.9, 15.0, 29.99, 30.0] {
+        let back = w.axial_position(w.axial_parameter(z));
+        assert!((back - z).abs() < 1e-10, "{z}: {back}");
+    }
+    // The axially stretched cylinder: C_22 = lambda^2 and no axial curvature, as on a
+    // uniform wall, and so the same energy per reference area as the uniform wall with the
+    // same columns (one axial span is enough for a homogeneous state).
+    let x = w.cylinder(ideal_radius(&w), 1.02);
+    for geo in w.kinematics(&x).unwrap() {
+        assert!((geo.c.yy - 1.02 * 1.02).abs() < 1e-12 && geo.c.xy.abs() < 1e-12);
+        assert!(
+            geo.k.yy.abs() < 1e-12 && geo.k.xy.abs() < 1e-12,
+            "{:?}",
+            geo.k
+        );
+    }
+    let uniform = wall((10, 10), mesh(16, 1, AxialEnds::Open, 30.0, [2, 2]));
+    let xu = uniform.cylinder(ideal_radius(&uniform), 1.02);
+    let density = |w: &Wall, x: &[f64]| {
+        compute_wall_energy(w, x, &mut w.initial_shifts()).unwrap() / w.reference_area()
+    };
+    let (eg, eu) = (density(&w, &x), density(&uniform, &xu));
+    println!("energy per area: graded {eg:.15e}, uniform {eu:.15e} eV/A^2");
+    assert!((eg / eu - 1.0).abs() < 1e-11, "{eg} vs {eu}");
+}
+
+#[test]
+fn graded_wall_gradient_matches_central_differences() {
+    let w = graded_wall(18.0);
+    // 0.01 A of noise on 0.75-1 A spans strains the wall as 0.03 A does the 1.7-3 A spans
+    // of the uniform check.
+    let x = perturbed(&w, 0.01, 5);
+    let dev = global_fd_check(&w, &x);
+    println!(
+        "graded wall, {} spans, {} DOFs: max |dE/dx - FD| / max |dE/dx| = {dev:.2e}",
+        w.mesh().axial_spans,
+        w.dof_count()
+    );
+    assert!(dev < 1e-6, "{dev:e}");
+}
+
+#[test]
+fn impossible_gradings_are_errors_that_say_why() {
+    let (rebo, a0) = material();
+    let ed = || {
+        EnergyDensity::new(
+            rebo.clone(),
+            ReferenceLattice::new(*a0, Chirality::new(5, 5)),
+        )
+    };
+    let graded = |ends, spans, end_span, zone_spans| WallMesh {
+        grading: Some(AxialGrading {
+            end_span_a: end_span,
+            zone_spans,
+        }),
+        ..mesh(8, spans, ends, 20.0, [2, 2])
+    };
+    let cases = [
+        (
+            graded(AxialEnds::Periodic, 8, 1.0, 1.0),
+            "periodic wall has none",
+        ),
+        (graded(AxialEnds::Open, 8, 1.0, 3.0), "do not fit"),
+        (
+            graded(AxialEnds::Open, 8, 3.0, 1.0),
+            "not finer than the mid spans",
+        ),
+        (graded(AxialEnds::Open, 8, -1.0, 1.0), "positive end span"),
+    ];
+    for (m, e) in cases {
+        let msg = Wall::new(ed(), m).unwrap_err().to_string();
+        assert!(msg.contains(e), "{msg}");
+    }
 }

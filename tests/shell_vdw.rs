@@ -40,6 +40,7 @@ fn wall_ends(
         ends,
         length_a: length,
         quadrature: [q, q],
+        grading: None,
     };
     Wall::new(EnergyDensity::new(material().clone(), lattice), mesh).unwrap()
 }

@@ -40,8 +40,8 @@ use crate::shell::vdw::{
     LennardJones, DEFAULT_R_CUT, DEFAULT_R_ON, DEFAULT_SKIN, GIRIFALCO_C12, GIRIFALCO_C6,
 };
 use crate::shell::{
-    AxialEnds, BridgeSettings, PreconditionerKind, RelaxOptions, Tube, VdwModel, VdwSettings, Wall,
-    WallMesh, WallPairs,
+    AxialEnds, AxialGrading, BridgeSettings, PreconditionerKind, RelaxOptions, Tube, VdwModel,
+    VdwSettings, Wall, WallMesh, WallPairs,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -105,6 +105,11 @@ impl Default for PotentialSpec {
     }
 }
 
+/// The refined end zone when only `mesh.end_span_a` is given (A): about three decay
+/// lengths sqrt(R t_b) / (3 (1 - nu^2))^(1/4) of a clamped edge's bending boundary layer on
+/// the (50,50) wall (R = 34 A, bending thickness t_b = sqrt(12 D / Y_s) = 0.9 A: 4.4 A).
+pub const DEFAULT_END_ZONE_A: f64 = 15.0;
+
 fn default_span() -> f64 {
     2.5
 }
@@ -117,7 +122,8 @@ fn default_quadrature() -> [usize; 2] {
 
 /// The discretisation. Columns around wall i: `columns[i]` if given, else
 /// max(min_columns, round(circumference / span_a)); axial spans: `axial_spans` if given,
-/// else max(1, round(length / span_a)).
+/// else max(1, round(length / span_a)), or with `end_span_a` the count whose graded spans
+/// ([`AxialGrading`]) are about `span_a` in the middle.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeshSpec {
@@ -132,6 +138,14 @@ pub struct MeshSpec {
     /// Intra-wall Gauss points per span, [around, along].
     #[serde(default = "default_quadrature")]
     pub quadrature: [usize; 2],
+    /// Axial spans at both ends of every wall (A), finer than `span_a`, growing to it over
+    /// `end_zone_a` from each end ([`AxialGrading`]): resolves the boundary layer of a
+    /// clamped edge. Absent: uniform spans.
+    #[serde(default)]
+    pub end_span_a: Option<f64>,
+    /// Distance from each end over which the spans are refined (A; with `end_span_a`).
+    #[serde(default)]
+    pub end_zone_a: Option<f64>,
 }
 
 impl Default for MeshSpec {
@@ -142,6 +156,8 @@ impl Default for MeshSpec {
             columns: None,
             axial_spans: None,
             quadrature: default_quadrature(),
+            end_span_a: None,
+            end_zone_a: None,
         }
     }
 }
@@ -666,6 +682,31 @@ impl Scene {
                 "at least one span along the axis",
             );
         }
+        if let Some(e) = self.mesh.end_span_a {
+            if !(e.is_finite() && e > 0.0 && e < self.mesh.span_a) {
+                return bad(
+                    "mesh.end_span_a",
+                    e.to_string(),
+                    "the end span must be positive and finer than span_a",
+                );
+            }
+        }
+        if let Some(z) = self.mesh.end_zone_a {
+            if self.mesh.end_span_a.is_none() {
+                return bad(
+                    "mesh.end_zone_a",
+                    z.to_string(),
+                    "give end_span_a too (the zone refines towards it)",
+                );
+            }
+            if !(z.is_finite() && z > 0.0 && 2.0 * z < self.length_a) {
+                return bad(
+                    "mesh.end_zone_a",
+                    z.to_string(),
+                    "the two end zones must fit in the tube (0 < end_zone_a < length_a / 2)",
+                );
+            }
+        }
         // Size: refuse meshes that would not fit in memory before building anything.
         let dofs: usize = (0..self.walls.len())
             .map(|i| {
@@ -1010,17 +1051,26 @@ impl Scene {
                 ((circumference / self.mesh.span_a).round() as usize).max(self.mesh.min_columns)
             }
         };
-        let axial_spans = self
-            .mesh
-            .axial_spans
-            .unwrap_or_else(|| ((self.length_a / self.mesh.span_a).round() as usize).max(1));
+        let grading = self.grading();
+        let axial_spans = self.mesh.axial_spans.unwrap_or_else(|| match &grading {
+            Some(g) => g.spans(self.length_a, self.mesh.span_a),
+            None => ((self.length_a / self.mesh.span_a).round() as usize).max(1),
+        });
         WallMesh {
             columns,
             axial_spans,
             ends: AxialEnds::Open,
             length_a: self.length_a,
             quadrature: self.mesh.quadrature,
+            grading,
         }
+    }
+
+    /// The axial grading of `mesh.end_span_a` and `mesh.end_zone_a`, if given.
+    pub fn grading(&self) -> Option<AxialGrading> {
+        let end = self.mesh.end_span_a?;
+        let zone = self.mesh.end_zone_a.unwrap_or(DEFAULT_END_ZONE_A);
+        Some(AxialGrading::from_lengths(self.mesh.span_a, end, zone))
     }
 
     pub fn relax_options(&self) -> RelaxOptions {

@@ -175,7 +175,7 @@ impl BridgeGeometry {
             let theta = [
                 phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU
                     * outer.mesh().columns as f64,
-                z / length * outer.mesh().axial_spans as f64,
+                outer.axial_parameter(z),
             ];
             placed.push(outer.point_at(theta));
         }

@@ -34,5 +34,5 @@ pub use vdw::{LennardJones, VdwError, VdwPair};
 pub use vdw_local::{LocalVdwPair, SheetPotential};
 pub use wall::{
     compute_element_energy, compute_element_energy_gradient_into, compute_wall_energy,
-    compute_wall_energy_gradient_into, AxialEnds, ShellError, Wall, WallMesh,
+    compute_wall_energy_gradient_into, AxialEnds, AxialGrading, ShellError, Wall, WallMesh,
 };

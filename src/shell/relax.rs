@@ -506,6 +506,7 @@ mod tests {
             ends: AxialEnds::Periodic,
             length_a: 2.5,
             quadrature: [2, 1],
+            grading: None,
         };
         Wall::new(ed, mesh).unwrap()
     }

@@ -57,6 +57,76 @@ pub struct WallMesh {
     pub length_a: f64,
     /// Gauss-Legendre points per span, [around, along] (1..=4 each).
     pub quadrature: [usize; 2],
+    /// Finer knot spans at both edges of an open wall (`None`: uniform spans L / spans).
+    #[serde(default)]
+    pub grading: Option<AxialGrading>,
+}
+
+/// Axial grading of an open wall: the reference axial coordinate X2 = Z(theta2) is a cubic
+/// B-spline on the wall's own axial basis whose control values sample the smooth map
+///   G(theta) = h theta - (h - h_e) w [tanh(theta / w) - tanh((m - theta) / w) + tanh(m / w)],
+/// so that the spans are h_e long at both edges (G' = h_e there, up to sech^2(m / w)) and
+/// grow to h in the middle over about w spans; m is the number of spans and h follows from
+/// G(m) = L. The reference cylinder is then represented exactly (its axial coordinate is the
+/// spline Z itself) and a clamped edge's boundary layer, which a uniform coarse mesh smears
+/// over one span, is resolved where it lives.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AxialGrading {
+    /// Knot span at the edges, h_e (A).
+    pub end_span_a: f64,
+    /// Width w of the graded zone in knot spans.
+    pub zone_spans: f64,
+}
+
+impl AxialGrading {
+    /// The grading whose spans grow from `end_span_a` at an edge to within a tenth of the
+    /// refinement (h - h_e) of the mid span `span_a` at the distance `end_zone_a` from it
+    /// (sech^2(theta / w) = 0.1 at theta = 1.818 w).
+    pub fn from_lengths(span_a: f64, end_span_a: f64, end_zone_a: f64) -> Self {
+        let x = (1.0 / 0.1f64.sqrt()).acosh();
+        let delta = span_a - end_span_a;
+        let zone_spans = end_zone_a / (x * span_a - delta * x.tanh());
+        Self {
+            end_span_a,
+            zone_spans,
+        }
+    }
+
+    /// Knot spans of a wall of length `length_a` whose mid spans are about `span_a`.
+    pub fn spans(&self, length_a: f64, span_a: f64) -> usize {
+        let delta = (span_a - self.end_span_a).max(0.0);
+        ((length_a + 2.0 * delta * self.zone_spans) / span_a)
+            .round()
+            .max(1.0) as usize
+    }
+
+    /// The mid span h of `spans` spans over `length_a`, and the map G at theta.
+    fn map(&self, spans: usize, length_a: f64) -> Result<(f64, impl Fn(f64) -> f64), ShellError> {
+        let (m, w, he) = (spans as f64, self.zone_spans, self.end_span_a);
+        if !(he.is_finite() && he > 0.0 && w.is_finite() && w > 0.0) {
+            return Err(ShellError::Mesh(format!(
+                "axial grading needs a positive end span and zone (got {he} A, {w} spans)"
+            )));
+        }
+        if m < 4.0 * w {
+            return Err(ShellError::Mesh(format!(
+                "the graded end zones ({w:.2} spans each) do not fit in {spans} spans; \
+                 shorten the end zone or refine the mid spans"
+            )));
+        }
+        let t = (m / w).tanh();
+        let h = (length_a - 2.0 * he * w * t) / (m - 2.0 * w * t);
+        if h.is_nan() || h <= he {
+            return Err(ShellError::Mesh(format!(
+                "end spans of {he} A are not finer than the mid spans ({h:.3} A) of \
+                 {spans} spans over {length_a} A; use a smaller end span"
+            )));
+        }
+        let delta = h - he;
+        Ok((h, move |theta: f64| {
+            h * theta - delta * w * ((theta / w).tanh() - ((m - theta) / w).tanh() + t)
+        }))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -134,6 +204,8 @@ pub struct Wall {
     mesh: WallMesh,
     bases: [CubicBasis; 2],
     spacing: [f64; 2],
+    /// Control values z_j of the reference axial map X2 = Z(theta2) = sum_j N_j z_j.
+    axial: AxialMap,
     elements: Vec<Element>,
     points: Vec<QuadraturePoint>,
     points_per_element: usize,
@@ -158,9 +230,10 @@ impl Wall {
             AxialEnds::Open => CubicBasis::open(mesh.axial_spans)?,
             AxialEnds::Periodic => CubicBasis::periodic(mesh.axial_spans)?,
         };
+        let axial = AxialMap::new(&mesh, &along)?;
         let spacing = [
             density.lattice.circumference() / mesh.columns as f64,
-            mesh.length_a / mesh.axial_spans as f64,
+            axial.largest_span(&along),
         ];
         let rules = [
             gauss_legendre(mesh.quadrature[0])?,
@@ -189,6 +262,7 @@ impl Wall {
                 });
                 for (&t2, &w2) in rules[1].points.iter().zip(&rules[1].weights) {
                     let b2 = along.eval_span(s2, t2);
+                    let z = axial.derivatives(&b2);
                     for (&t1, &w1) in rules[0].points.iter().zip(&rules[0].weights) {
                         let b1 = around.eval_span(s1, t1);
                         points.push(tensor_point(
@@ -196,7 +270,8 @@ impl Wall {
                             &b2,
                             [s1 as f64 + t1, s2 as f64 + t2],
                             w1 * w2,
-                            spacing,
+                            spacing[0],
+                            z,
                         ));
                     }
                 }
@@ -207,6 +282,7 @@ impl Wall {
             mesh,
             bases: [around, along],
             spacing,
+            axial,
             elements,
             points,
             points_per_element,
@@ -222,9 +298,41 @@ impl Wall {
     pub fn bases(&self) -> &[CubicBasis; 2] {
         &self.bases
     }
-    /// Reference size of a knot span, (h1, h2) (A).
+    /// Reference size of a knot span, (h1, h2) (A); on a graded wall h2 is the largest
+    /// axial span.
     pub fn spacing(&self) -> [f64; 2] {
         self.spacing
+    }
+    /// The reference axial coordinate X2 = Z(theta2) (A).
+    pub fn axial_position(&self, theta2: f64) -> f64 {
+        match &self.axial {
+            AxialMap::Uniform(h) => h * theta2,
+            AxialMap::Spline(z) => {
+                let b = self.bases[1].eval(theta2);
+                (0..4).map(|r| b.value[r] * z[b.index[r]]).sum()
+            }
+        }
+    }
+    /// The axial parameter theta2 of the reference axial coordinate `z` (A), the inverse of
+    /// [`Self::axial_position`] (clamped to the wall).
+    pub fn axial_parameter(&self, z: f64) -> f64 {
+        let m = self.mesh.axial_spans as f64;
+        match &self.axial {
+            AxialMap::Uniform(_) => z / self.mesh.length_a * m,
+            AxialMap::Spline(_) => {
+                // Z is strictly increasing: bisection to round-off.
+                let (mut lo, mut hi) = (0.0, m);
+                for _ in 0..100 {
+                    let mid = 0.5 * (lo + hi);
+                    if self.axial_position(mid) < z {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                0.5 * (lo + hi)
+            }
+        }
     }
     pub fn elements(&self) -> &[Element] {
         &self.elements
@@ -294,7 +402,7 @@ impl Wall {
         let rho = radius * 3.0 / (2.0 + dphi.cos());
         let mut dofs = vec![0.0; self.dof_count()];
         for j in 0..self.rows() {
-            let z = axial_stretch * self.spacing[1] * self.bases[1].greville(j);
+            let z = axial_stretch * self.axial.control(j, &self.bases[1]);
             for i in 0..n1 {
                 let phi = dphi * i as f64;
                 let k = 3 * self.control_index(i, j);
@@ -418,10 +526,12 @@ impl Wall {
 }
 
 impl Wall {
-    /// Surface points on a regular parameter grid for visualisation: `per_span` samples per
-    /// knot span in both directions; around the circumference periodic (no repeated
-    /// column), along the axis including both edges of an open wall. Returns the points
-    /// (column-fastest) and the grid size [around, along].
+    /// Surface points on a regular grid for visualisation and morphology: `per_span` samples
+    /// per knot span in both directions; around the circumference periodic (no repeated
+    /// column), along the axis including both edges of an open wall, equally spaced in the
+    /// reference axial coordinate (on a graded wall too, so that an axial Fourier analysis
+    /// sees even samples). Returns the points (column-fastest) and the grid size [around,
+    /// along].
     pub fn surface_grid(
         &self,
         dofs: &[f64],
@@ -438,8 +548,13 @@ impl Wall {
         let t = self.period(dofs).unwrap_or_else(Vec3::zeros);
         let n1 = self.mesh.columns;
         let mut out = Vec::with_capacity(na * nb);
+        let last = (nb - 1).max(1) as f64;
         for jb in 0..nb {
-            let b2 = self.bases[1].eval(jb as f64 / per as f64);
+            let theta2 = match self.axial {
+                AxialMap::Uniform(_) => jb as f64 / per as f64,
+                AxialMap::Spline(_) => self.axial_parameter(self.mesh.length_a * jb as f64 / last),
+            };
+            let b2 = self.bases[1].eval(theta2);
             for ia in 0..na {
                 let b1 = self.bases[0].eval(ia as f64 / per as f64);
                 let mut x = Vec3::zeros();
@@ -496,6 +611,7 @@ impl Wall {
             let [s1, s2] = el.spans;
             for (&t2, &w2) in rules[1].points.iter().zip(&rules[1].weights) {
                 let b2 = self.bases[1].eval_span(s2, t2);
+                let z = self.axial.derivatives(&b2);
                 for (&t1, &w1) in rules[0].points.iter().zip(&rules[0].weights) {
                     let b1 = self.bases[0].eval_span(s1, t1);
                     out.push(tensor_point(
@@ -503,7 +619,8 @@ impl Wall {
                         &b2,
                         [s1 as f64 + t1, s2 as f64 + t2],
                         w1 * w2,
-                        self.spacing,
+                        self.spacing[0],
+                        z,
                     ));
                 }
             }
@@ -521,12 +638,14 @@ impl Wall {
             AxialEnds::Open => theta[1].clamp(0.0, self.mesh.axial_spans as f64),
             AxialEnds::Periodic => theta[1].rem_euclid(self.mesh.axial_spans as f64),
         } - s2 as f64;
+        let along = b2.eval_span(s2, t2);
         let mut qp = tensor_point(
             &b1.eval_span(s1, t1),
-            &b2.eval_span(s2, t2),
+            &along,
             [s1 as f64 + t1, s2 as f64 + t2],
             1.0,
-            self.spacing,
+            self.spacing[0],
+            self.axial.derivatives(&along),
         );
         qp.weight = 1.0;
         (s2 * self.mesh.columns + s1, qp)
@@ -568,31 +687,113 @@ impl Wall {
     }
 }
 
+/// The reference axial coordinate of a wall as a function of its axial parameter.
+#[derive(Debug, Clone, PartialEq)]
+enum AxialMap {
+    /// X2 = h2 theta2.
+    Uniform(f64),
+    /// X2 = sum_j N_j(theta2) z_j (an [`AxialGrading`]).
+    Spline(Vec<f64>),
+}
+
+impl AxialMap {
+    fn new(mesh: &WallMesh, along: &CubicBasis) -> Result<Self, ShellError> {
+        let Some(grading) = mesh.grading else {
+            return Ok(Self::Uniform(mesh.length_a / mesh.axial_spans as f64));
+        };
+        if mesh.ends != AxialEnds::Open {
+            return Err(ShellError::Mesh(
+                "axial grading refines the edges of an open wall; a periodic wall has none".into(),
+            ));
+        }
+        let (_, g) = grading.map(mesh.axial_spans, mesh.length_a)?;
+        let z: Vec<f64> = (0..along.functions())
+            .map(|j| g(along.greville(j)))
+            .collect();
+        // Increasing control values give Z' > 0 (variation diminishing).
+        if let Some(j) = z.windows(2).position(|p| p[1].is_nan() || p[1] <= p[0]) {
+            return Err(ShellError::Mesh(format!(
+                "axial grading folds over between control rows {j} and {}; use a wider zone \
+                 or a larger end span",
+                j + 1
+            )));
+        }
+        Ok(Self::Spline(z))
+    }
+
+    /// (Z', Z'') at the point of `b` (d/dtheta2).
+    fn derivatives(&self, b: &SpanBasis) -> [f64; 2] {
+        match self {
+            Self::Uniform(h) => [*h, 0.0],
+            Self::Spline(z) => {
+                let (mut d1, mut d2) = (0.0, 0.0);
+                for r in 0..4 {
+                    d1 += b.d1[r] * z[b.index[r]];
+                    d2 += b.d2[r] * z[b.index[r]];
+                }
+                [d1, d2]
+            }
+        }
+    }
+
+    /// Control value z_j of row j (on a uniform wall h2 times its Greville abscissa, which
+    /// makes Z linear).
+    fn control(&self, j: usize, along: &CubicBasis) -> f64 {
+        match self {
+            Self::Uniform(h) => h * along.greville(j),
+            Self::Spline(z) => z[j],
+        }
+    }
+
+    /// The longest knot span (A).
+    fn largest_span(&self, along: &CubicBasis) -> f64 {
+        match self {
+            Self::Uniform(h) => *h,
+            Self::Spline(z) => {
+                let at = |s: usize, t: f64| {
+                    let b = along.eval_span(s, t);
+                    (0..4).map(|r| b.value[r] * z[b.index[r]]).sum::<f64>()
+                };
+                (0..along.spans())
+                    .map(|s| at(s, 1.0) - at(s, 0.0))
+                    .fold(0.0, f64::max)
+            }
+        }
+    }
+}
+
+/// The basis data of one point: `h1` the span around, `z` = (Z', Z'') the axial map's
+/// derivatives there (Z' = h2, Z'' = 0 on a uniform wall), so that d/dX2 = (1/Z') d/dtheta2
+/// and d^2/dX2^2 = (d^2/dtheta2^2 - (Z''/Z') d/dtheta2) / Z'^2.
 fn tensor_point(
     b1: &SpanBasis,
     b2: &SpanBasis,
     theta: [f64; 2],
     gauss_weight: f64,
-    h: [f64; 2],
+    h1: f64,
+    z: [f64; 2],
 ) -> QuadraturePoint {
+    let [h2, z2] = z;
     let mut value = [0.0; NODES];
     let mut grad = [[0.0; 2]; NODES];
     let mut hess = [[0.0; 3]; NODES];
     for b in 0..4 {
+        // Exactly b2.d2 on a uniform wall (z2 = 0).
+        let d22 = b2.d2[b] - b2.d1[b] * (z2 / h2);
         for a in 0..4 {
             let k = a + 4 * b;
             value[k] = b1.value[a] * b2.value[b];
-            grad[k] = [b1.d1[a] * b2.value[b] / h[0], b1.value[a] * b2.d1[b] / h[1]];
+            grad[k] = [b1.d1[a] * b2.value[b] / h1, b1.value[a] * b2.d1[b] / h2];
             hess[k] = [
-                b1.d2[a] * b2.value[b] / (h[0] * h[0]),
-                b1.value[a] * b2.d2[b] / (h[1] * h[1]),
-                b1.d1[a] * b2.d1[b] / (h[0] * h[1]),
+                b1.d2[a] * b2.value[b] / (h1 * h1),
+                b1.value[a] * d22 / (h2 * h2),
+                b1.d1[a] * b2.d1[b] / (h1 * h2),
             ];
         }
     }
     QuadraturePoint {
         theta,
-        weight: gauss_weight * h[0] * h[1],
+        weight: gauss_weight * h1 * h2,
         value,
         grad,
         hess,

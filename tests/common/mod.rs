@@ -378,6 +378,7 @@ pub fn armchair_wall(
         ends,
         length_a: length,
         quadrature: [2, 2],
+        grading: None,
     };
     cntqc::shell::Wall::new(
         cntqc::material::EnergyDensity::new(rebo.clone(), lattice),
