@@ -106,6 +106,7 @@ class Config:
     tubes: dict
     quick_override: dict
     settings: list[Setting]
+    scene_runs: list[dict] = field(default_factory=list)
 
     def by_name(self, name: str) -> Setting:
         for s in self.settings:
@@ -140,9 +141,18 @@ def load_config(path: Path) -> Config:
         ref = spec.get("reference")
         if ref and ref not in names:
             raise SystemExit(f"error: {path}: tube {t}: reference {ref!r} is not a setting")
+    scene_runs = []
+    for k, r in enumerate(raw.get("scene_runs", [])):
+        where = f"{path}: scene_runs[{k}]"
+        for key in ("name", "scene", "budget_s", "min_load"):
+            if key not in r:
+                raise SystemExit(f"error: {where} lacks `{key}`")
+        if not (REPO / r["scene"]).is_file():
+            raise SystemExit(f"error: {where}: no scene file {r['scene']}")
+        scene_runs.append(r)
     return Config(Path(path), float(raw.get("max_err_pre_rel", 0.01)),
                   raw.get("common_override", {}), tubes,
-                  raw.get("quick", {}).get("override", {}), out)
+                  raw.get("quick", {}).get("override", {}), out, scene_runs)
 
 
 def scene_for(cfg: Config, s: Setting, seed: int, quick: bool) -> dict:
@@ -276,6 +286,35 @@ def run_qc(root: Path, s: Setting, seed: int, scene: dict, binary: Path, bin_sha
     return _read_qc(s, seed, d, meta)
 
 
+def scene_run(root: Path, spec: dict, binary: Path, bin_sha: str, threads: int,
+              force: bool) -> dict:
+    """Time a committed scene as a user runs it (`cntqc run SCENE`, its own output settings),
+    cached like the settings' runs; what it reached against `min_load` and `budget_s`."""
+    scene = json.loads((REPO / spec["scene"]).read_text())
+    key = M.qc_cache_key(scene, bin_sha, threads)
+    s = Setting(spec["name"], "scene", {}, [1])
+    run = None if force else load_qc(root / "scenes", s, 1, key)
+    if run is None:
+        log(f"scene {spec['scene']}: running (budget {spec['budget_s']} s) ...")
+        run = run_qc(root / "scenes", s, 1, scene, binary, bin_sha, threads, key)
+    else:
+        log(f"scene {spec['scene']}: cached ({run.meta['wall_s']:.1f} s)")
+    conv = [r for r in run.rows if str(r.get("converged")).lower() == "true"]
+    max_load = max((float(r["load"]) for r in conv), default=None)
+    evals = [int(r["evaluations"]) for r in run.rows if int(r.get("step", 0)) > 0]
+    wall = run.meta.get("wall_s")
+    reached = max_load is not None and max_load >= float(spec["min_load"]) - 1e-12
+    return {
+        "scene": spec["scene"], "wall_s": wall, "budget_s": spec["budget_s"],
+        "min_load": spec["min_load"], "max_load": max_load,
+        "complete": bool(run.meta.get("complete")),
+        "within_budget": bool(reached and wall is not None and wall <= spec["budget_s"]),
+        "evaluations_max_per_step": max(evals, default=None),
+        "foreign_load_cores": run.meta.get("foreign_load_cores"),
+        "dofs": (run.provenance.get("summary") or {}).get("dofs"),
+    }
+
+
 # ---- analysis
 
 
@@ -357,7 +396,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                     ref_buck = M.buckling_strain(ref_curve) if ref_curve is not None else None
                     own_buck = M.buckling(c)
                     e_ref = M.err_pre_rel(c, ref_curve, ref_buck) if ref_curve is not None \
-                        else {"err": None, "points": 0, "window_end": None}
+                        else {"err": None, "points": 0, "window_end": None, "max_pointwise": None}
                     if lmp_curve is not None:
                         e_lmp = M.err_pre_rel(c, lmp_curve, lmp_buck)
                         ends = [x for x in (lmp_buck, own_buck and own_buck["strain"])
@@ -367,6 +406,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                         e_lmp = e_lmp_c = {"err": None, "points": 0, "window_end": None}
                     row.update({
                         "err_pre_rel": e_ref["err"],
+                        "err_pre_max_pointwise": e_ref["max_pointwise"],
                         "err_pre_points": e_ref["points"],
                         "err_pre_window_end_strain": e_ref["window_end"],
                         "err_pre_rel_lammps": e_lmp["err"],
@@ -404,6 +444,8 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
             ok_rows = [x for x in srows if x.get("err_pre_rel") is not None or x["is_reference"]]
             walls = [x["wall_s"] for x in srows if x["wall_s"] is not None]
             errs = [x.get("err_pre_rel") for x in srows if x.get("err_pre_rel") is not None]
+            errs_pw = [x.get("err_pre_max_pointwise") for x in srows
+                       if x.get("err_pre_max_pointwise") is not None]
             errs_l = [x.get("err_pre_rel_lammps") for x in srows
                       if x.get("err_pre_rel_lammps") is not None]
             bucks = [x.get("buckling_strain") for x in srows if x.get("buckling_strain")]
@@ -421,6 +463,7 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
                 "evaluations_max_per_step": max((x["evaluations_max_per_step"] or 0)
                                                 for x in srows),
                 "err_pre_rel": max(errs) if errs else None,
+                "err_pre_max_pointwise": max(errs_pw) if errs_pw else None,
                 "err_pre_rel_lammps": max(errs_l) if errs_l else None,
                 "buckling_strain_mean": _mean(bucks),
                 "buckling_strain_min": min(bucks) if bucks else None,
@@ -444,7 +487,10 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
             }
             aggs.append(agg)
         tube_aggs = [a for a in aggs if a["tube"] == tube]
-        chosen = M.choose_fastest(tube_aggs, cfg.max_err)
+        # at most max_err both as the RMS err_pre_rel and pointwise at every step
+        pointwise_ok = [a for a in tube_aggs if a.get("err_pre_max_pointwise") is not None
+                        and a["err_pre_max_pointwise"] <= cfg.max_err]
+        chosen = M.choose_fastest(pointwise_ok, cfg.max_err)
         tubes[tube] = {
             "reference_setting": ref_name,
             "reference_available": bool(ref_runs),
@@ -454,9 +500,11 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
             "lammps": _lammps_summary(lmp, lmp_buck) if lmp else None,
             "chosen_setting": chosen["setting"] if chosen else None,
             "chosen_rule": f"fastest (mean wall_s over seeds) complete setting other than the "
-            f"reference with err_pre_rel (max over seeds) <= {cfg.max_err}",
+            f"reference with err_pre_rel and err_pre_max_pointwise (max over seeds) <= "
+            f"{cfg.max_err}",
             "qc_wall_s": chosen["wall_s"] if chosen else None,
             "qc_rel_error": chosen["err_pre_rel"] if chosen else None,
+            "qc_rel_error_pointwise": chosen["err_pre_max_pointwise"] if chosen else None,
             "qc_rel_error_lammps": chosen["err_pre_rel_lammps"] if chosen else None,
             "speedup": (lmp_wall / chosen["wall_s"]) if (chosen and lmp_wall) else None,
             "speedup_pre_buckling": chosen["speedup_pre_buckling"] if chosen else None,
@@ -467,7 +515,8 @@ def analyse(cfg: Config, runs: dict[tuple[str, int], QcRun], lammps: dict[str, d
         if chosen is None:
             tubes[tube]["why_no_choice"] = (
                 "no reference results" if not ref_runs else
-                f"no complete non-reference setting reached err_pre_rel <= {cfg.max_err}")
+                f"no complete non-reference setting reached err_pre_rel and "
+                f"err_pre_max_pointwise <= {cfg.max_err}")
     return rows, aggs, tubes
 
 
@@ -515,7 +564,8 @@ ROW_COLUMNS = [
     "setting", "tube", "seed", "is_reference", "complete", "returncode", "threads", "dofs",
     "wall_s", "cpu_s", "foreign_load_cores", "peak_rss_mb", "relax_s", "relax_evaluations", "evaluations_total",
     "evaluations_max_per_step", "iterations_total", "steps_recorded", "steps_converged",
-    "max_load", "err_pre_rel", "err_pre_points", "err_pre_window_end_strain",
+    "max_load", "err_pre_rel", "err_pre_max_pointwise", "err_pre_points",
+    "err_pre_window_end_strain",
     "err_pre_rel_lammps", "err_pre_lammps_window_end_strain", "err_pre_rel_lammps_common",
     "err_pre_lammps_common_window_end_strain", "initial_stiffness_ev_per_a", "buckling_strain",
     "buckling_kind", "buckling_strain_cntqc", "buckling_strain_ref", "buckling_strain_lammps",
@@ -639,6 +689,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="cntqc threads = LAMMPS MPI "
                     "processes (2)")
     ap.add_argument("--cntqc", help="the cntqc binary (default: the release build)")
+    ap.add_argument("--no-scenes", action="store_true", help="skip the committed-scene "
+                    "timings (`scene_runs`; also skipped with --quick, --only and --tube)")
     ap.add_argument("--list", action="store_true", help="list the settings and exit")
     a = ap.parse_args(argv)
 
@@ -734,6 +786,15 @@ def main(argv=None) -> int:
             if c is not None:
                 runs[(s.name, seed)] = c
 
+    scenes = {}
+    if not (a.quick or a.no_scenes or a.only or a.tube):
+        for spec in cfg.scene_runs:
+            scenes[spec["name"]] = scene_run(root, spec, binary, bin_sha, a.threads, a.force)
+            r = scenes[spec["name"]]
+            log(f"scene {spec['scene']}: {r['wall_s']:.1f} s to load {r['max_load']} "
+                f"({'within' if r['within_budget'] else 'NOT within'} {r['budget_s']} s to "
+                f"{r['min_load']})")
+
     rows, aggs, tubes = analyse(cfg, runs, lammps, report)
     out.mkdir(parents=True, exist_ok=True)
     write_results(out / "results.csv", rows)
@@ -751,6 +812,7 @@ def main(argv=None) -> int:
         "qc_vs_lammps_speedup_dwcnt": tubes.get("dwcnt", {}).get("speedup"),
         "qc_vs_lammps_speedup_mwcnt10": tubes.get("mwcnt10", {}).get("speedup"),
         "qc_rel_error": {t: v["qc_rel_error"] for t, v in tubes.items()},
+        "qc_rel_error_pointwise": {t: v["qc_rel_error_pointwise"] for t, v in tubes.items()},
         "qc_rel_error_lammps": {t: v["qc_rel_error_lammps"] for t, v in tubes.items()},
         "chosen_setting": {t: v["chosen_setting"] for t, v in tubes.items()},
         "lammps_wall_s": {t: (v["lammps"] or {}).get("wall_s", {}).get("total")
@@ -758,6 +820,7 @@ def main(argv=None) -> int:
         "qc_wall_s": {t: v["qc_wall_s"] for t, v in tubes.items()},
         "tubes": tubes,
         "settings": aggs,
+        "scene_runs": scenes,
         "definitions": {
             "wall_s": "wall clock of the whole `cntqc run` process (free relaxation, loading, "
             "output); per setting the mean over its seeds",
@@ -765,6 +828,8 @@ def main(argv=None) -> int:
             "buckling strain of (E - E_ref) / max |E_ref| over those steps, E_ref the refined QC "
             "reference (same seed if run, else its first seed) interpolated in strain (PCHIP); "
             "per setting the max over seeds",
+            "err_pre_max_pointwise": "the largest |E - E_ref| / |E_ref| over the same window "
+            "(pointwise); per setting the max over seeds",
             "err_pre_rel_lammps": "the same with the LAMMPS curve as E_ref and its buckling "
             "strain as the window end; _common: window end = the smaller of the LAMMPS and the "
             "setting's own buckling strain",
@@ -774,6 +839,9 @@ def main(argv=None) -> int:
             "post_strain": "the largest load that every seed of the setting and of the "
             "reference reached converged; post_energy_* are energies there (mean, min, max, "
             "population std over seeds)",
+            "scene_runs": "committed scenes run as a user runs them (`cntqc run SCENE`, "
+            "their own output settings): wall_s of the whole process, max_load the last "
+            "converged load, within_budget = reached min_load within budget_s",
             "speedup": "LAMMPS wall_s (total, free relaxation included) / QC wall_s",
             "speedup_pre_buckling": "the same up to the LAMMPS buckling strain (the whole path if "
             "LAMMPS does not buckle): LAMMPS free "

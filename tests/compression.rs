@@ -86,7 +86,7 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
 
 #[test]
 fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_within_3_percent() {
-    let (mut s, path) = scene("mwcnt10_compression.json");
+    let (mut s, path) = scene("mwcnt10_compression_5a.json");
     // 6 nm instead of 34: the middle-half stiffness does not depend on the length. The
     // scene's 5 A spans with the local vdW model (the exact double integral aliases on such
     // spans: +3.5 % stiffness for a (45,45)/(50,50) pair; the local model has no samples to
@@ -108,7 +108,7 @@ fn mwcnt10_prebuckling_stiffness_matches_the_exact_tubes_and_the_flat_formula_wi
     // PHYSICS.md section 4: measure what the next-nearest walls contribute before skipping
     // them. At the relaxed state, the scene's pairs (all) against adjacent ones only:
     assert_eq!(r.tube.vdw().unwrap().pairs, cntqc::shell::WallPairs::All);
-    let (mut adjacent, _) = scene("mwcnt10_compression.json");
+    let (mut adjacent, _) = scene("mwcnt10_compression_5a.json");
     adjacent.length_a = 60.0;
     adjacent.vdw.as_mut().unwrap().pairs = cntqc::shell::WallPairs::Adjacent;
     let rebo = common::rebo(Cutoff::MtbG2);

@@ -223,7 +223,7 @@ fn mwcnt10_prebuckling_torsion_and_bending_match_the_exact_tubes_within_5_percen
     // not depend on the length. Issue 10 asks for 5 %; measured -0.63 % (torsion) and
     // +0.64 % (bending), asserted at 1.5 %; against the flat formulas +1.94 % and +1.18 %
     // (PHYSICS.md section 7: 6.49e4 and 9.0e4 nN nm^2).
-    let (mut s, path) = scene("mwcnt10_compression.json");
+    let (mut s, path) = scene("mwcnt10_compression_5a.json");
     s.length_a = 60.0;
     let (exact, flat) =
         prebuckling_rigidity("10-wall 6 nm", s.clone(), &path, LoadKind::Torsion, 3e-4);

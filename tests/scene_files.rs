@@ -219,6 +219,26 @@ fn bad_scenes_name_the_file_and_the_field() {
         ),
         (
             "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"span_a\": 2.5, \"end_span_a\": 3.0}",
+            &["`mesh.end_span_a` = 3", "finer than span_a"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"end_zone_a\": 5.0}",
+            &["`mesh.end_zone_a`", "give end_span_a too"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"end_span_a\": 1.0, \"end_zone_a\": 12.0}",
+            &["`mesh.end_zone_a` = 12", "fit in the tube"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"end_span_a\": 1.0, \"end_zone_a\": 9.0}",
+            &["`mesh.end_zone_a` = 9", "do not fit"],
+        ),
+        (
+            "\"length_a\": 20.0",
             "\"length_a\": 20.0, \"boundary\": {\"clamped_rows\": 6}",
             &["`boundary.clamped_rows` = 6", "none free"],
         ),

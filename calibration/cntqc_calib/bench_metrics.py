@@ -186,14 +186,20 @@ def err_pre_rel(curve: Curve, ref: Curve, ref_buckling_strain: float | None = No
                                                                   ref.max_strain)
     sel = (g.strain > STRAIN_TOL) & (g.strain <= end + STRAIN_TOL)
     if not sel.any():
-        return {"err": None, "points": 0, "window_end": end, "scale_ev": None}
+        return {"err": None, "points": 0, "window_end": end, "scale_ev": None,
+                "max_pointwise": None}
     e_ref = interpolate(ref, g.strain[sel])
     scale = float(np.max(np.abs(e_ref)))
     if not np.isfinite(scale) or scale == 0:
-        return {"err": None, "points": int(sel.sum()), "window_end": end, "scale_ev": scale}
+        return {"err": None, "points": int(sel.sum()), "window_end": end, "scale_ev": scale,
+                "max_pointwise": None}
     rel = (g.energy_ev[sel] - e_ref) / scale
+    # pointwise: |E - E_ref| / |E_ref| at every point of the window (the strictest reading of
+    # "within 1 % at every step")
+    pointwise = np.abs(g.energy_ev[sel] - e_ref) / np.abs(e_ref)
     return {"err": float(np.sqrt(np.mean(rel * rel))), "points": int(sel.sum()),
-            "window_end": float(end), "scale_ev": scale}
+            "window_end": float(end), "scale_ev": scale,
+            "max_pointwise": float(np.max(pointwise))}
 
 
 def last_common_strain(curves: list[Curve]) -> float | None:

@@ -53,6 +53,8 @@ def test_err_pre_rel_known_value_and_window():
     expect = np.sqrt(np.mean((0.02 * s[sel] ** 2 / 0.05**2) ** 2))
     assert r["err"] == pytest.approx(expect, rel=1e-12)
     assert r["points"] == sel.sum() and r["window_end"] == pytest.approx(0.05)
+    # pointwise: 2 % at every point
+    assert r["max_pointwise"] == pytest.approx(0.02, rel=1e-12)
     # post-buckling differences do not count
     e2 = ref.energy_ev.copy()
     e2[s > 0.05 + 1e-12] *= 1.5
@@ -172,10 +174,11 @@ def test_analyse_synthetic_runs(tmp_path):
                         {"summary": {"dofs": 100, "relax_seconds": wall / 10},
                          "relaxation": {"evaluations": 50}})
 
-    sel = [cfg.by_name(n) for n in ("dwcnt_ref_span1.5_exact_q3", "dwcnt_span2.5_exact_q2_plain", "dwcnt_span5_local")]
+    ref_name = cfg.tubes["dwcnt"]["reference"]
+    sel = [cfg.by_name(n) for n in (ref_name, "dwcnt_span2.5_exact_q2_plain", "dwcnt_span5_local")]
     for s in sel:
         s.seeds = [1]
-    runs = {("dwcnt_ref_span1.5_exact_q3", 1): qc("dwcnt_ref_span1.5_exact_q3", 1.0, 100.0),
+    runs = {(ref_name, 1): qc(ref_name, 1.0, 100.0),
             ("dwcnt_span2.5_exact_q2_plain", 1): qc("dwcnt_span2.5_exact_q2_plain", 1.005, 10.0),
             ("dwcnt_span5_local", 1): qc("dwcnt_span5_local", 1.05, 2.0)}
     with open(tmp_path / "curve.csv", "w") as f:
@@ -199,6 +202,9 @@ def test_analyse_synthetic_runs(tmp_path):
     r25 = next(r for r in rows if r["setting"] == "dwcnt_span2.5_exact_q2_plain")
     assert r25["evaluations_total"] == 50 + 12 * 33 and r25["buckling_strain"] == pytest.approx(0.05)
     assert r25["err_pre_rel"] == pytest.approx(r25["err_pre_rel_lammps"])
+    # 0.5 % too stiff at every step
+    assert r25["err_pre_max_pointwise"] == pytest.approx(0.005, rel=1e-9)
+    assert t["qc_rel_error_pointwise"] == pytest.approx(0.005, rel=1e-9)
     rb.write_results(tmp_path / "results.csv", rows)
     with open(tmp_path / "results.csv") as f:
         got = list(csv.DictReader(f))

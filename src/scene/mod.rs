@@ -140,11 +140,12 @@ pub struct MeshSpec {
     pub quadrature: [usize; 2],
     /// Axial spans at both ends of every wall (A), finer than `span_a`, growing to it over
     /// `end_zone_a` from each end ([`AxialGrading`]): resolves the boundary layer of a
-    /// clamped edge. Absent: uniform spans.
-    #[serde(default)]
+    /// clamped edge. Absent: uniform spans (and absent from the serialised scene, so that the
+    /// physics key of a sweep case without it is what it was before the field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub end_span_a: Option<f64>,
     /// Distance from each end over which the spans are refined (A; with `end_span_a`).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub end_zone_a: Option<f64>,
 }
 
@@ -704,6 +705,16 @@ impl Scene {
                     "mesh.end_zone_a",
                     z.to_string(),
                     "the two end zones must fit in the tube (0 < end_zone_a < length_a / 2)",
+                );
+            }
+        }
+        if let Some(g) = self.grading() {
+            let m = self.mesh_of(0, 1.42);
+            if let Err(e) = g.check(m.axial_spans, self.length_a) {
+                return bad(
+                    "mesh.end_zone_a",
+                    format!("{}", self.mesh.end_zone_a.unwrap_or(DEFAULT_END_ZONE_A)),
+                    &format!("{e}; or use a longer tube"),
                 );
             }
         }

@@ -100,6 +100,11 @@ impl AxialGrading {
             .max(1.0) as usize
     }
 
+    /// Whether `spans` graded spans fit in `length_a` (the error says why not).
+    pub fn check(&self, spans: usize, length_a: f64) -> Result<(), ShellError> {
+        self.map(spans, length_a).map(|_| ())
+    }
+
     /// The mid span h of `spans` spans over `length_a`, and the map G at theta.
     fn map(&self, spans: usize, length_a: f64) -> Result<(f64, impl Fn(f64) -> f64), ShellError> {
         let (m, w, he) = (spans as f64, self.zone_spans, self.end_span_a);

@@ -46,6 +46,8 @@ pub fn malformed(below: &mut dyn FnMut(usize) -> usize, mut base: Value) -> (Str
         ),
         ("/mesh/min_columns", Some(json!(2)), "non-physical value"),
         ("/mesh/axial_spans", Some(json!(0)), "non-physical value"),
+        ("/mesh/end_span_a", Some(json!(-1.0)), "non-physical value"),
+        ("/mesh/end_zone_a", Some(json!(1e9)), "non-physical value"),
         (
             "/mesh/columns",
             Some(json!(vec![8; walls + 1])),
