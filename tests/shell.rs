@@ -468,6 +468,19 @@ fn a_graded_wall_represents_the_stretched_cylinder_exactly() {
     // mid span.
     assert!(first > 0.75 && first < 0.5 * mid, "{first}");
     assert!((mid / 3.0 - 1.0).abs() < 0.05 && w.spacing()[1] <= mid * (1.0 + 1e-12));
+    // Rows by position (the middle-half extensometer's quarter rows): the ends, the middle
+    // (the grading is symmetric), and at a quarter of the length a row past a quarter of the
+    // rows, as the refined ends hold more of them.
+    let rows = w.rows();
+    assert_eq!(
+        (w.row_at(0.0), w.row_at(0.5), w.row_at(1.0)),
+        (0, (rows - 1) / 2, rows - 1)
+    );
+    let j = w.row_at(0.25) as f64;
+    assert!(
+        j > 0.25 * (rows - 1) as f64,
+        "the graded ends hold extra rows: {j}"
+    );
     // The inverse map.
     for z in [0.0, 0.3, 4.9, 15.0, 29.99, 30.0] {
         let back = w.axial_position(w.axial_parameter(z));

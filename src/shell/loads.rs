@@ -446,7 +446,7 @@ impl Load {
         let (z_bottom, z_top) = grip_extent(tube, dofs);
         let quarter = |f: f64| -> Vec<usize> {
             (0..walls.len())
-                .flat_map(|w| row_nodes(w, ((walls[w].rows() - 1) as f64 * f).round() as usize))
+                .flat_map(|w| row_nodes(w, walls[w].row_at(f)))
                 .collect()
         };
         let quarter_nodes = [quarter(0.25), quarter(0.75)];

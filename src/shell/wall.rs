@@ -318,6 +318,20 @@ impl Wall {
             }
         }
     }
+    /// The control row at the fraction `f` of the length: on a uniform wall the row
+    /// round((rows - 1) f), on a graded one the row whose reference axial position (its
+    /// control value) is nearest f L.
+    pub fn row_at(&self, f: f64) -> usize {
+        match &self.axial {
+            AxialMap::Uniform(_) => ((self.rows() - 1) as f64 * f).round() as usize,
+            AxialMap::Spline(z) => {
+                let target = f * self.mesh.length_a;
+                (0..z.len())
+                    .min_by(|&a, &b| (z[a] - target).abs().total_cmp(&(z[b] - target).abs()))
+                    .expect("a wall has rows")
+            }
+        }
+    }
     /// The axial parameter theta2 of the reference axial coordinate `z` (A), the inverse of
     /// [`Self::axial_position`] (clamped to the wall).
     pub fn axial_parameter(&self, z: f64) -> f64 {
