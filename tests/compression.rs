@@ -159,7 +159,7 @@ fn graded_ends_resolve_the_boundary_layer_of_a_clamped_edge() {
     // a bending boundary layer a few A long (sqrt(R t_b) / (3 (1 - nu^2))^(1/4) = 2.8 A for
     // R = 13.6 A), which a uniform coarse mesh smears over its first span, stiffening the
     // tube in proportion to h / L (on the 10-wall 6 nm piece: +1.8 % at 6 A spans, halved
-    // at 12 nm; README). End spans of 1 A remove that error at a few more rows.
+    // on a 12 nm piece). End spans of 1 A remove that error at a few more rows.
     let (reference, n_ref) = clamped_energy(1.5, Some(0.4));
     let (uniform, n_uni) = clamped_energy(6.0, None);
     let (graded, n_gr) = clamped_energy(6.0, Some(1.0));
