@@ -235,3 +235,57 @@ fn a_bridged_run_reports_its_bridges_and_their_law() {
         "{summary}"
     );
 }
+
+#[test]
+fn an_interrupted_run_leaves_its_steps_so_far_in_the_staging_directory() {
+    // The tables are rewritten after every step (each file renamed into place), so a long
+    // run that is killed keeps its moments and phases readable in OUT.partial.
+    let dir = TempDir::new("cli-run-killed");
+    let scene = dir.path().join("long.json");
+    std::fs::write(
+        &scene,
+        TINY.replace("\"steps\": 3", "\"steps\": 400")
+            .replace("\"max_strain\": 0.006", "\"max_strain\": 0.04"),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cntqc"))
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .spawn()
+        .expect("the cntqc binary runs");
+    let partial = dir.path().join("out.partial");
+    let rows = |p: &std::path::Path| {
+        std::fs::read_to_string(p.join("steps.csv"))
+            .map_or(0, |t| t.lines().count().saturating_sub(1))
+    };
+    let started = std::time::Instant::now();
+    while rows(&partial) < 3 && started.elapsed().as_secs() < 120 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the 400-step run ended early"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.exists(), "a killed run must not look complete");
+    let csv = std::fs::read_to_string(partial.join("steps.csv")).unwrap();
+    let n = csv.lines().count() - 1;
+    assert!((3..400).contains(&n), "{n} rows");
+    // Every row is whole (as many fields as the header), the steps in order.
+    let width = csv.lines().next().unwrap().split(',').count();
+    let mut previous = None;
+    for line in csv.lines().skip(1) {
+        assert_eq!(line.split(',').count(), width, "{line}");
+        let step: usize = line.split(',').next().unwrap().parse().unwrap();
+        assert!(previous.is_none_or(|p| step > p), "{line}");
+        previous = Some(step);
+    }
+    assert!(partial.join("morphology.csv").is_file());
+}

@@ -141,19 +141,31 @@ pub fn write(
     records: &[StepRecord],
     morphology: &[Morphology],
 ) -> Result<(), OutputError> {
-    let open = |name: &str| {
-        let path = dir.join(name);
-        std::fs::File::create(&path).map_err(|cause| OutputError::Write { path, cause })
+    // Each file is written beside its final name and renamed into place, so that a run
+    // stopped while it rewrites its tables (they are rewritten after every step) leaves the
+    // previous complete table, never a truncated one.
+    let write_err = |path: &Path, cause| OutputError::Write {
+        path: path.to_path_buf(),
+        cause,
     };
     for (stem, mut df) in [
         ("steps", frame(kind, records, morphology)?),
         ("morphology", morphology_frame(records, morphology)?),
     ] {
-        CsvWriter::new(open(&format!("{stem}.csv"))?)
-            .include_header(true)
-            .with_float_precision(Some(10))
-            .finish(&mut df)?;
-        ParquetWriter::new(open(&format!("{stem}.parquet"))?).finish(&mut df)?;
+        for ext in ["csv", "parquet"] {
+            let path = dir.join(format!("{stem}.{ext}"));
+            let tmp = dir.join(format!(".{stem}.{ext}.tmp"));
+            let file = std::fs::File::create(&tmp).map_err(|e| write_err(&tmp, e))?;
+            if ext == "csv" {
+                CsvWriter::new(file)
+                    .include_header(true)
+                    .with_float_precision(Some(10))
+                    .finish(&mut df)?;
+            } else {
+                ParquetWriter::new(file).finish(&mut df)?;
+            }
+            std::fs::rename(&tmp, &path).map_err(|e| write_err(&path, e))?;
+        }
     }
     Ok(())
 }

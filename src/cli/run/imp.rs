@@ -5,10 +5,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
+use cntqc::morphology::Morphology;
 use cntqc::output::{run_plot, steps, vtu};
 use cntqc::potential::{default_rebo_path, Rebo};
 use cntqc::scene::run::{run_scene, Progress, SceneResult};
 use cntqc::scene::Scene;
+use cntqc::shell::loading::StepRecord;
 use cntqc::shell::loads::LoadKind;
 use serde_json::json;
 
@@ -89,6 +91,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut final_step = 0;
     let mut write_error: Option<anyhow::Error> = None;
     let mut tube_ref: Option<cntqc::shell::Tube> = None;
+    // The step tables so far, rewritten in the staging directory after every step so that
+    // an interrupted long run leaves its moments, curvatures and phases readable.
+    let mut so_far: (Vec<StepRecord>, Vec<Morphology>) = (Vec::new(), Vec::new());
     // A ticker for the phases that report nothing until they end (the free relaxation of
     // a big tube, a long post-buckling step): evaluations and time every 10 s.
     let ticking = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(!args.quiet));
@@ -154,6 +159,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 if r.converged { "" } else { " NOT CONVERGED" }
             ));
             final_step = r.step;
+            so_far.0.push(r.clone());
+            so_far.1.push(morphology.clone());
+            if write_error.is_none() {
+                if let Err(e) = steps::write(&partial, kind, &so_far.0, &so_far.1) {
+                    write_error = Some(anyhow::Error::from(e).context("writing the step tables"));
+                }
+            }
             if every > 0 && write_error.is_none() {
                 if r.step % every == 0 {
                     if let Some(tube) = &tube_ref {
