@@ -1,0 +1,211 @@
+#!/usr/bin/env python3
+"""Post-buckling resolution study of the Fig. 4 DWCNT: how the energy at 8 % compression, the
+buckling strain and the post-buckling pattern move with the mesh (issue 8: resolution error
+or another branch?).
+
+    python bench/post_buckling.py [--cases NAME ...] [--jobs 2] [--threads 1]
+                                  [--config bench/post_buckling.json] [--out bench]
+
+Each case of the config is a scene variant (base scene, `common`, then the case's `override`,
+deep-merged as in make bench). It runs `cntqc run SCENE --out RUNS/NAME --force --quiet`
+(RUNS = $CNTQC_CACHE/bench/post), `--jobs` at a time with `--threads` rayon threads each,
+cached by the scene, the binary's sha256 and the thread count (the key is written beside the
+run as RUNS/NAME.key once it has finished). Writes OUT/post_buckling.csv (one row per case)
+and OUT/post_buckling.png (energy against the load per case; the energy at the last load
+against the degrees of freedom). Units: eV, A; energies relative to the relaxed, clamped
+tube; strain dimensionless.
+
+Columns: `case`, `span_a`, `columns` (around, per wall), `axial_spans`, `quadrature`, `dofs`,
+`wall_s` (the whole process), `evaluations` (over the run, relaxation included),
+`buckling_strain` (cntqc's: the reaction's first drop), `energy_pre_ev` (at the last step
+before that drop, pre-buckling), `energy_post_ev` (at the last load), `post_strain`, `phase`
+there, and of the outer wall there `wave_number`, `axial_wavelength_a`,
+`periodic_amplitude_a` (`src/morphology.rs`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "calibration"))
+
+from cntqc_calib import bench_metrics as M  # noqa: E402
+from cntqc_calib.cache import write_text_atomic  # noqa: E402
+
+COLUMNS = ["case", "span_a", "columns", "axial_spans", "quadrature", "dofs", "wall_s",
+           "evaluations", "buckling_strain", "energy_pre_ev", "energy_post_ev", "post_strain",
+           "phase", "wave_number", "axial_wavelength_a", "periodic_amplitude_a"]
+
+
+def scenes(cfg: dict, repo: Path = REPO) -> dict[str, dict]:
+    """Case name -> scene."""
+    base = json.loads((repo / cfg["base_scene"]).read_text())
+    out = {}
+    for c in cfg["cases"]:
+        s = M.deep_merge(M.deep_merge(base, cfg.get("common", {})), c.get("override", {}))
+        s["name"] = f"{base['name']}_post_{c['name']}"
+        out[c["name"]] = s
+    return out
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def collect(name: str, run: Path, wall_s: float | None) -> dict:
+    """The row of one finished run directory."""
+    prov = json.loads((run / "provenance.json").read_text())
+    steps = [r for r in read_csv(run / "steps.csv") if r["converged"] == "true"]
+    if not steps:
+        raise SystemExit(f"error: {run}/steps.csv: no converged step; rerun case {name}")
+    summ = prov["summary"]
+    walls = prov["mesh"]["walls"]
+    buck = summ.get("buckling_load")
+    last = steps[-1]
+    pre = [r for r in steps if buck is None or float(r["load"]) <= float(buck) + 1e-12]
+    morph = [r for r in read_csv(run / "morphology.csv") if r["step"] == last["step"]]
+    outer = max(morph, key=lambda r: int(r["wall"])) if morph else {}
+    return {
+        "case": name,
+        "span_a": prov["scene"]["mesh"]["span_a"],
+        "columns": "/".join(str(w["columns"]) for w in walls),
+        "axial_spans": walls[0]["axial_spans"],
+        "quadrature": "x".join(str(q) for q in prov["scene"]["mesh"]["quadrature"]),
+        "dofs": prov["mesh"]["dofs"],
+        "wall_s": wall_s,
+        "evaluations": prov["relaxation"]["evaluations"] + sum(int(r["evaluations"]) for r in steps),
+        "buckling_strain": buck,
+        "energy_pre_ev": float(pre[-1]["energy_ev"]) if pre else None,
+        "energy_post_ev": float(last["energy_ev"]),
+        "post_strain": float(last["load"]),
+        "phase": last["phase"],
+        "wave_number": outer.get("wave_number"),
+        "axial_wavelength_a": outer.get("axial_wavelength_a") or None,
+        "periodic_amplitude_a": outer.get("periodic_amplitude_a"),
+    }
+
+
+def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, jobs: int) -> dict:
+    """Run the scenes not in the cache, `jobs` at a time; name -> wall seconds."""
+    bin_sha = hashlib.sha256(binary.read_bytes()).hexdigest()
+    runs.mkdir(parents=True, exist_ok=True)
+    times, pending, active = {}, [], {}
+    for name, scene in todo.items():
+        key = M.qc_cache_key(scene, bin_sha, threads)
+        keyfile = runs / f"{name}.key"
+        if keyfile.is_file() and (runs / name / "provenance.json").is_file():
+            cached = json.loads(keyfile.read_text())
+            if cached.get("key") == key:
+                times[name] = cached.get("wall_s")
+                print(f"  {name}: cached")
+                continue
+        pending.append((name, scene, key))
+    env = {**os.environ, "RAYON_NUM_THREADS": str(threads)}
+    while pending or active:
+        while pending and len(active) < jobs:
+            name, scene, key = pending.pop(0)
+            path = runs / f"{name}.json"
+            path.write_text(json.dumps(scene, indent=1))
+            print(f"  {name}: running ({threads} thread(s))", flush=True)
+            proc = subprocess.Popen([str(binary), "run", str(path), "--out", str(runs / name),
+                                     "--force", "--quiet"], env=env, stderr=subprocess.PIPE,
+                                    text=True)
+            active[name] = (proc, key, time.monotonic())
+        time.sleep(0.5)
+        for name in [n for n, (p, _, _) in active.items() if p.poll() is not None]:
+            proc, key, t0 = active.pop(name)
+            wall = time.monotonic() - t0
+            err = proc.stderr.read()
+            if proc.returncode != 0:
+                raise SystemExit(f"error: case {name} failed (exit {proc.returncode}): {err[-2000:]}")
+            write_text_atomic(runs / f"{name}.key", json.dumps({"key": key, "wall_s": wall}))
+            times[name] = wall
+            print(f"  {name}: done in {wall:.0f} s", flush=True)
+    return times
+
+
+def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
+    for name, pts in curves.items():
+        x, y = zip(*pts)
+        a.plot([100 * v for v in x], y, "-", lw=1.0, label=name)
+    a.set_xlabel("compressive strain (%)")
+    a.set_ylabel("energy (eV)")
+    a.legend(fontsize=7)
+    a.grid(alpha=0.3)
+    for r in rows:
+        uniform = "_" not in r["case"]
+        b.plot(r["dofs"], r["energy_post_ev"], "o" if uniform else "s", ms=6,
+               mfc="C0" if uniform else "none", mec="C0")
+        b.annotate(r["case"], (r["dofs"], r["energy_post_ev"]), fontsize=7,
+                   xytext=(4, 3), textcoords="offset points")
+    b.set_xscale("log")
+    b.set_xlabel("degrees of freedom")
+    b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.1f} % (eV)")
+    b.set_title("filled: uniform refinement; open: one direction or quadrature", fontsize=9)
+    b.grid(alpha=0.3, which="both")
+    fig.suptitle("Fig. 4 DWCNT after buckling: energy against resolution (local vdW, graded ends)",
+                 fontsize=10)
+    fig.tight_layout()
+    M.savefig_atomic(fig, out)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=REPO / "bench" / "post_buckling.json")
+    ap.add_argument("--cases", nargs="*", help="only these cases (default: all)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=REPO / "bench")
+    cache = Path(os.environ.get("CNTQC_CACHE", Path.home() / ".cache" / "cntqc"))
+    ap.add_argument("--runs", type=Path, default=cache / "bench" / "post")
+    ap.add_argument("--binary", type=Path,
+                    default=Path(os.environ.get("CARGO_TARGET_DIR", cache / "target"))
+                    / "release" / "cntqc")
+    a = ap.parse_args(argv)
+    if not a.binary.is_file():
+        raise SystemExit(f"error: {a.binary} not found; run `make build` (or pass --binary)")
+    cfg = json.loads(a.config.read_text())
+    todo = scenes(cfg)
+    if a.cases:
+        unknown = sorted(set(a.cases) - set(todo))
+        if unknown:
+            raise SystemExit(f"error: {a.config}: no case {unknown}; cases: {sorted(todo)}")
+        todo = {k: v for k, v in todo.items() if k in a.cases}
+    times = run_cases(todo, a.runs, a.binary, a.threads, a.jobs)
+    rows = [collect(n, a.runs / n, times.get(n)) for n in todo]
+    curves = {n: [(float(r["load"]), float(r["energy_ev"]))
+                  for r in read_csv(a.runs / n / "steps.csv") if r["converged"] == "true"]
+              for n in todo}
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_text_atomic(a.out / "post_buckling.csv", buf.getvalue())
+    plot(rows, curves, a.out / "post_buckling.png")
+    print(buf.getvalue())
+    print(f"wrote {a.out / 'post_buckling.csv'} and {a.out / 'post_buckling.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

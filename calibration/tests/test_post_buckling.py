@@ -1,0 +1,61 @@
+"""bench/post_buckling.py: the case scenes built from the committed config, and the row read
+back from a run directory (a stand-in run: its steps, morphology and provenance files)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("post_buckling", REPO / "bench" / "post_buckling.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["post_buckling"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_cases_are_the_base_scene_with_graded_ends_and_one_change_each():
+    pb = _load()
+    cfg = json.loads((REPO / "bench" / "post_buckling.json").read_text())
+    sc = pb.scenes(cfg)
+    base = json.loads((REPO / cfg["base_scene"]).read_text())
+    assert len(sc) == len(cfg["cases"]) and len({s["name"] for s in sc.values()}) == len(sc)
+    for name, s in sc.items():
+        assert s["mesh"]["end_span_a"] == 0.4 and s["mesh"]["end_zone_a"] == 10.0
+        assert s["loading"] == base["loading"] and s["vdw"] == base["vdw"]
+    assert sc["span1.0"]["mesh"]["span_a"] == 1.0 and "columns" not in sc["span1.0"]["mesh"]
+    assert sc["span2.5_around1.5"]["mesh"]["columns"] == [14, 28]
+    assert sc["span2.5_q3"]["mesh"]["quadrature"] == [3, 3]
+    assert base["mesh"].get("end_span_a") is None  # the base scene is not changed
+
+
+def test_a_run_directory_reads_back_as_one_row(tmp_path):
+    pb = _load()
+    run = tmp_path / "span2.5"
+    run.mkdir()
+    (run / "steps.csv").write_text(
+        "step,target_step,load,energy_ev,converged,evaluations,phase\n"
+        "1,1,0.02,10.0,true,5,I\n2,2,0.04,40.0,true,6,I\n3,3,0.06,70.0,true,30,II\n"
+        "4,4,0.08,80.0,false,900,II\n")
+    (run / "morphology.csv").write_text(
+        "step,load,wall,amplitude_a,rms_deviation_a,smooth_amplitude_a,periodic_amplitude_a,"
+        "wave_number,axial_wavelength_a,helicity\n"
+        "3,0.06,0,1,0.5,0.1,0.9,2,27.5,0\n3,0.06,1,2,0.7,0.2,1.9,2,27.5,0\n")
+    (run / "provenance.json").write_text(json.dumps({
+        "scene": {"mesh": {"span_a": 2.5, "quadrature": [2, 2]}},
+        "mesh": {"dofs": 2000, "walls": [{"columns": 9, "axial_spans": 26},
+                                         {"columns": 17, "axial_spans": 26}]},
+        "summary": {"buckling_load": 0.04}, "relaxation": {"evaluations": 7}}))
+    row = pb.collect("span2.5", run, 12.5)
+    assert row["columns"] == "9/17" and row["axial_spans"] == 26 and row["dofs"] == 2000
+    # The unconverged last step is left out; the pre-buckling energy is at the drop.
+    assert row["post_strain"] == pytest.approx(0.06) and row["energy_post_ev"] == 70.0
+    assert row["energy_pre_ev"] == 40.0 and row["evaluations"] == 7 + 5 + 6 + 30
+    assert row["wave_number"] == "2" and row["periodic_amplitude_a"] == "1.9"
