@@ -22,8 +22,10 @@ loading rollers sit at z = L/2 -+ load_span/2. Per snapshot:
   (radius - row mean, A): `inward_a` = -min d (a dent or the inward dimples), `outward_a` =
   max d, and `periodic_a`, the half peak-to-peak of d after removing, per angle, the
   least-squares quadratic in s over the region (the smooth part: the Brazier flattening and
-  a wide contact dent); regions: `central` (|u| <= window * load_span / 2), `loading` (within
-  `--roller-zone` A, default 60, of a loading roller), `support` (the same about a support
+  the tail of a contact dent); regions: `central` (|u| <= window * load_span / 2), `contact`
+  (within `--core` A, default 12, of a loading roller: the dent its contact presses in, whose
+  depth is `inward_a`), `flanks` (from there to `--roller-zone` A, default 60, of a loading
+  roller: where a pattern beside the dent forms), `support` (within the zone of a support
   roller), `rest` (the outer spans between and beyond them);
 - `wavelength_a`: in each region, the axial period of the periodic part along the compressed
   line (theta = 0), from the strongest discrete Fourier mode with at least two waves in the
@@ -52,7 +54,7 @@ from .cache import write_text_atomic
 from .wall_map import WallMapError, read_vtu, ripple_field, snapshots, wall_grid
 
 EV_TO_NN_NM = 0.1602176634
-REGIONS = ("central", "loading", "support", "rest")
+REGIONS = ("central", "contact", "flanks", "support", "rest")
 
 
 @dataclass(frozen=True)
@@ -99,16 +101,22 @@ def central_curvature(grid: np.ndarray, geom: Geometry, window: float = 0.8) -> 
     return float(2 * cc / (1 + b * b) ** 1.5)
 
 
-def region_masks(z: np.ndarray, geom: Geometry, window: float, zone: float) -> dict:
+def region_masks(z: np.ndarray, geom: Geometry, window: float, zone: float,
+                 core: float = 12.0) -> dict:
+    """Rows by axial position: `central` (the run's own morphology window), `contact` (within
+    `core` of a loading roller: its dent), `flanks` (from `core` to `zone` of a loading roller,
+    where patterns beside the dent form), `support` (within `zone` of a support roller) and
+    `rest`."""
     m = geom.length_a / 2
     r = geom.rollers()
     central = np.abs(z - m) <= window * geom.load_span_a / 2
-    near = {k: np.min(np.abs(z[:, None] - np.array(v)[None, :]), axis=1) <= zone
-            for k, v in r.items()}
-    loading = near["loading"] & ~central
-    support = near["support"] & ~central & ~loading
-    ends = ~(central | loading | support)
-    return {"central": central, "loading": loading, "support": support, "rest": ends}
+    dist = {k: np.min(np.abs(z[:, None] - np.array(v)[None, :]), axis=1) for k, v in r.items()}
+    contact = (dist["loading"] <= core) & ~central
+    flanks = (dist["loading"] <= zone) & ~central & ~contact
+    support = (dist["support"] <= zone) & ~central & ~contact & ~flanks
+    rest = ~(central | contact | flanks | support)
+    return {"central": central, "contact": contact, "flanks": flanks, "support": support,
+            "rest": rest}
 
 
 def dominant_wavelength(s: np.ndarray, line: np.ndarray) -> float | None:
@@ -182,7 +190,7 @@ def read_log(path: Path) -> dict[int, dict]:
     return out
 
 
-def analyse(run_dir: Path, geom: Geometry, window=0.8, zone=60.0, half_angle=45.0):
+def analyse(run_dir: Path, geom: Geometry, window=0.8, zone=60.0, half_angle=45.0, core=12.0):
     """(per-step rows, per-step-wall-region rows, outer wall compressed lines)."""
     steps, rows, lines = [], [], {}
     for step, path in sorted(snapshots(run_dir).items()):
@@ -194,7 +202,7 @@ def analyse(run_dir: Path, geom: Geometry, window=0.8, zone=60.0, half_angle=45.
             grid = wall_grid(snap, w, path)
             s, theta, dev = ripple_field(grid)
             z = grid.mean(axis=1)[:, 2]
-            for name, mask in region_masks(z, geom, window, zone).items():
+            for name, mask in region_masks(z, geom, window, zone, core).items():
                 st = region_stats(s, theta, dev, mask, half_angle)
                 if st is not None:
                     rows.append({"step": step, "wall": w, "region": name, **st})
@@ -257,15 +265,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", type=Path, default=None, help="the run's stderr (moments)")
     ap.add_argument("--window", type=float, default=0.8)
     ap.add_argument("--roller-zone", type=float, default=60.0, help="A about each roller")
+    ap.add_argument("--core", type=float, default=12.0, help="A about a loading roller: its dent")
     ap.add_argument("--half-angle", type=float, default=45.0, help="degrees about +x")
     ap.add_argument("--out", type=Path, default=None, help="PNG (default RUN_DIR/four_point.png)")
     a = ap.parse_args(argv)
     try:
         if not 0 < a.window <= 1:
             raise WallMapError(f"--window {a.window}: give a fraction in (0, 1]")
+        if not 0 <= a.core < a.roller_zone:
+            raise WallMapError(f"--core {a.core} must lie in [0, --roller-zone {a.roller_zone})")
         geom = Geometry.of_scene(a.scene)
         log = read_log(a.log) if a.log else None
-        steps, rows, lines = analyse(a.run_dir, geom, a.window, a.roller_zone, a.half_angle)
+        steps, rows, lines = analyse(a.run_dir, geom, a.window, a.roller_zone, a.half_angle, a.core)
         for r in steps:
             if log and r["step"] in log:
                 e = log[r["step"]]
@@ -278,11 +289,14 @@ def main(argv: list[str] | None = None) -> int:
         out = a.out or a.run_dir / "four_point.png"
         plot(steps, lines, geom, log, f"{a.run_dir.name}: four-point bending", out)
         for r in steps:
-            best = {g: max((x["periodic_a"] for x in rows if x["step"] == r["step"]
-                            and x["region"] == g), default=float("nan")) for g in REGIONS}
+            at = [x for x in rows if x["step"] == r["step"]]
+            best = {g: max((x["periodic_a"] for x in at if x["region"] == g),
+                           default=float("nan")) for g in REGIONS if g != "contact"}
+            dent = max((x["inward_a"] for x in at if x["region"] == "contact"),
+                       default=float("nan"))
             extra = f" M {r['moment_nn_nm']:.0f} nN nm" if "moment_nn_nm" in r else ""
-            print(f"step {r['step']}: kappa {r['curvature_per_nm']:.5f} 1/nm{extra}; largest "
-                  "periodic amplitude on the compressed side (A): "
+            print(f"step {r['step']}: kappa {r['curvature_per_nm']:.5f} 1/nm{extra}; contact dent "
+                  f"{dent:.2f} A; largest periodic amplitude on the compressed side (A): "
                   + ", ".join(f"{g} {v:.3f}" for g, v in best.items()))
         print(f"wrote {out}, {a.run_dir / 'four_point.csv'}, {a.run_dir / 'four_point_steps.csv'}")
     except WallMapError as e:

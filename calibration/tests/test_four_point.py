@@ -31,12 +31,13 @@ def test_the_central_curvature_of_an_arc_is_its_inverse_radius():
     assert abs(four_point.central_curvature(along_z(straight), GEOM)) < 1e-12
 
 
-def test_a_ripple_under_a_loading_roller_is_found_there_with_its_wavelength():
-    amp, wavelength, at = 0.5, 40.0, 540.0 - 315.0
+def test_a_ripple_beside_a_loading_roller_is_found_there_with_its_wavelength():
+    # Centred 35 A outside the left loading roller (at 225 A), in its flank (12 to 60 A).
+    amp, wavelength, at = 0.5, 16.0, 540.0 - 315.0 - 35.0
 
     def ripple(th, s):
         side = np.exp(-((np.angle(np.exp(1j * th))) / 0.5) ** 2)
-        return (amp * side * np.exp(-(((s - at) / 40.0) ** 2))
+        return (amp * side * np.exp(-(((s - at) / 12.0) ** 2))
                 * np.cos(2 * np.pi * (s - at) / wavelength))
 
     pts, _ = bent_wall(na=48, nb=541, radius=33.9, length=1080.0, bend_radius=9000.0,
@@ -57,26 +58,25 @@ def test_a_ripple_under_a_loading_roller_is_found_there_with_its_wavelength():
     for basis, share in ((np.ones_like(th0), 1.0), (np.cos(th0), 0.5), (np.sin(th0), 0.5)):
         want = want - share * np.outer(want @ basis / (basis @ basis), basis)
     side = np.abs(np.angle(np.exp(1j * th0))) <= np.radians(45.0)
-    region = want[masks["loading"]][:, side]
-    lo = got["loading"]
+    region = want[masks["flanks"]][:, side]
+    lo = got["flanks"]
     assert lo["periodic_a"] == pytest.approx(0.5 * np.ptp(region), rel=0.05)
     assert lo["wavelength_a"] == pytest.approx(wavelength, rel=0.05)
     assert lo["inward_a"] == pytest.approx(-region.min(), rel=0.05)
     assert lo["outward_a"] == pytest.approx(region.max(), rel=0.05)
-    # Elsewhere only the envelope's tail (exp(-(63/40)^2) = 8 % of it at the central
-    # window's edge, 63 A from the roller; as much on the outer span beside the roller
-    # zone), nothing at the supports.
-    for near in ("central", "rest"):
-        assert got[near]["periodic_a"] < 0.05 * amp, near
-    assert got["support"]["periodic_a"] < 1e-3 * amp
+    # Elsewhere at most the envelope's tail: exp(-(23/12)^2) = 2.5 % of it at the dent's
+    # edge, 23 A from the ripple's centre; nothing at the supports and the central span.
+    assert got["contact"]["periodic_a"] < 0.05 * amp
+    for quiet in ("central", "support"):
+        assert got[quiet]["periodic_a"] < 1e-3 * amp, quiet
 
 
 def test_main_reads_snapshots_and_the_log_and_writes_tables_and_a_plot(tmp_path, capsys):
     run = tmp_path / "run.partial"
     (run / "morphology").mkdir(parents=True)
     for step, bend in ((1, 20000.0), (2, 10000.0)):
-        pts, _ = bent_wall(na=24, nb=109, radius=33.9, length=1080.0, bend_radius=bend)
-        inner, _ = bent_wall(na=16, nb=109, radius=30.5, length=1080.0, bend_radius=bend)
+        pts, _ = bent_wall(na=24, nb=217, radius=33.9, length=1080.0, bend_radius=bend)
+        inner, _ = bent_wall(na=16, nb=217, radius=30.5, length=1080.0, bend_radius=bend)
         write_vtu(run / "morphology" / f"step_{step:04}.vtu", [along_z(inner), along_z(pts)])
     scene = tmp_path / "fp.json"
     scene.write_text(json.dumps({"length_a": 1080.0, "loading": {
@@ -97,7 +97,7 @@ def test_main_reads_snapshots_and_the_log_and_writes_tables_and_a_plot(tmp_path,
     assert float(step2[3]) == pytest.approx(2500.0 * 0.1602176634, rel=1e-5)
     table = (run / "four_point.csv").read_text().splitlines()
     assert table[0] == "step,wall,region,inward_a,outward_a,periodic_a,wavelength_a"
-    assert len(table) == 1 + 2 * 2 * 4
+    assert len(table) == 1 + 2 * 2 * 5
     assert (run / "four_point.png").stat().st_size > 0
     assert "step 2: kappa 0.00100" in capsys.readouterr().out
 
