@@ -20,7 +20,9 @@ Columns: `case`, `span_a`, `columns` (around, per wall), `axial_spans`, `quadrat
 `buckling_strain` (cntqc's: the reaction's first drop), `energy_pre_ev` (at the last step
 before that drop, pre-buckling), `energy_post_ev` (at the last load), `post_strain`, `phase`
 there, and of the outer wall there `wave_number`, `axial_wavelength_a`,
-`periodic_amplitude_a` (`src/morphology.rs`).
+`periodic_amplitude_a` (`src/morphology.rs`), `error_vs_limit` (E / E0 - 1 at the last
+load). The cases marked `"uniform"` give the limit E0 of E(h) = E0 + c h^p (least squares,
+p on a grid), written to OUT/post_buckling_limit.json with p and the residual.
 """
 
 from __future__ import annotations
@@ -96,6 +98,26 @@ def collect(name: str, run: Path, wall_s: float | None) -> dict:
     }
 
 
+def extrapolate(h: list[float], e: list[float]) -> dict | None:
+    """E(h) = E0 + c h^p by least squares (p on a grid from 0.5 to 6, E0 and c linear): the
+    h -> 0 limit of a uniformly refined sequence (at least three spans)."""
+    import numpy as np
+
+    if len(h) < 3:
+        return None
+    h, e = np.asarray(h, float), np.asarray(e, float)
+    best = None
+    for p in np.arange(0.5, 6.0001, 0.01):
+        a = np.stack([np.ones_like(h), h ** p], axis=1)
+        coef, *_ = np.linalg.lstsq(a, e, rcond=None)
+        res = float(np.sum((a @ coef - e) ** 2))
+        if best is None or res < best[0]:
+            best = (res, float(p), float(coef[0]), float(coef[1]))
+    res, p, e0, c = best
+    return {"energy_limit_ev": e0, "order": p, "coefficient": c,
+            "rms_residual_ev": (res / len(h)) ** 0.5, "spans_a": h.tolist()}
+
+
 def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, jobs: int) -> dict:
     """Run the scenes not in the cache, `jobs` at a time; name -> wall seconds."""
     bin_sha = hashlib.sha256(binary.read_bytes()).hexdigest()
@@ -135,7 +157,8 @@ def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, job
     return times
 
 
-def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Path) -> None:
+def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Path,
+         fit: dict | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -155,6 +178,10 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
                mfc="C0" if uniform else "none", mec="C0")
         b.annotate(r["case"], (r["dofs"], r["energy_post_ev"]), fontsize=7,
                    xytext=(4, 3), textcoords="offset points")
+    if fit:
+        b.axhline(fit["energy_limit_ev"], color="k", ls="--", lw=0.8,
+                  label=f"h -> 0 limit {fit['energy_limit_ev']:.1f} eV (order {fit['order']:.1f})")
+        b.legend(fontsize=8)
     b.set_xscale("log")
     b.set_xlabel("degrees of freedom")
     b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.1f} % (eV)")
@@ -195,13 +222,27 @@ def main(argv=None) -> int:
     curves = {n: [(float(r["load"]), float(r["energy_ev"]))
                   for r in read_csv(a.runs / n / "steps.csv") if r["converged"] == "true"]
               for n in todo}
+    # The h -> 0 limit from the cases marked uniform, and each case against it.
+    flagged = {c["name"] for c in cfg["cases"] if c.get("uniform")}
+    uniform = sorted((float(r["span_a"]), r["energy_post_ev"]) for r in rows
+                     if r["case"] in flagged)
+    fit = extrapolate(*zip(*uniform)) if len(uniform) >= 3 else None
+    for r in rows:
+        r["error_vs_limit"] = (r["energy_post_ev"] / fit["energy_limit_ev"] - 1) if fit else None
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=COLUMNS + ["error_vs_limit"], lineterminator="\n")
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    if fit:
+        write_text_atomic(a.out / "post_buckling_limit.json", json.dumps(
+            {**fit, "post_strain": rows[0]["post_strain"],
+             "definition": "E(h) = E0 + c h^p, least squares over the uniform cases; "
+                           "error_vs_limit = E / E0 - 1"}, indent=2) + "\n")
+        print(f"limit h -> 0: E0 = {fit['energy_limit_ev']:.2f} eV, order p = {fit['order']:.2f}, "
+              f"rms residual {fit['rms_residual_ev']:.3f} eV over spans {fit['spans_a']}")
     write_text_atomic(a.out / "post_buckling.csv", buf.getvalue())
-    plot(rows, curves, a.out / "post_buckling.png")
+    plot(rows, curves, a.out / "post_buckling.png", fit)
     print(buf.getvalue())
     print(f"wrote {a.out / 'post_buckling.csv'} and {a.out / 'post_buckling.png'}")
     return 0

@@ -59,3 +59,12 @@ def test_a_run_directory_reads_back_as_one_row(tmp_path):
     assert row["post_strain"] == pytest.approx(0.06) and row["energy_post_ev"] == 70.0
     assert row["energy_pre_ev"] == 40.0 and row["evaluations"] == 7 + 5 + 6 + 30
     assert row["wave_number"] == "2" and row["periodic_amplitude_a"] == "1.9"
+
+
+def test_the_limit_of_a_known_power_law_is_recovered():
+    pb = _load()
+    h = [2.5, 2.0, 1.5, 1.25, 1.0]
+    fit = pb.extrapolate(h, [200.0 + 3.0 * x ** 2.4 for x in h])
+    assert fit["energy_limit_ev"] == pytest.approx(200.0, abs=0.05)
+    assert fit["order"] == pytest.approx(2.4, abs=0.02)
+    assert pb.extrapolate([2.0, 1.0], [1.0, 2.0]) is None
