@@ -31,7 +31,7 @@ SWEEP_DIR = $(basename $(SWEEP))
 SWEEP_JOBS ?= $(JOBS)
 
 .PHONY: setup venv build calibrate fit table run sweep sweep-plan test test-rust test-physics test-python \
-        fixtures bench bench-rust validate stress fmt lint clean
+        fixtures bench bench-post bench-rust validate stress fmt lint clean
 
 setup: venv build
 
@@ -107,6 +107,11 @@ bench: setup bench-rust
 # VALIDATE_ARGS="--seeds 1": one seed.
 validate: setup
 	$(PY) validation/run_validate.py $(VALIDATE_ARGS)
+
+# The post-buckling resolution study of the Fig. 4 DWCNT (bench/post_buckling.py, cases in
+# bench/post_buckling.json): bench/post_buckling.csv, post_buckling_limit.json, post_buckling.png.
+bench-post: setup
+	$(PY) bench/post_buckling.py --jobs $(JOBS) --binary $(CNTQC)
 
 # The stress suite: 1,250 seeded cases (1,000 solves) (perturbed starts, extreme compression, twist and
 # tension, bridges breaking, near-degenerate meshes, malformed scenes), each ending converged

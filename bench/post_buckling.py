@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Post-buckling resolution study of the Fig. 4 DWCNT: how the energy at 8 % compression, the
+"""Post-buckling resolution study of the Fig. 4 DWCNT: how the energy after buckling (up to 8 %), the
 buckling strain and the post-buckling pattern move with the mesh (issue 8: resolution error
 or another branch?).
 
@@ -11,18 +11,22 @@ deep-merged as in make bench). It runs `cntqc run SCENE --out RUNS/NAME --force 
 (RUNS = $CNTQC_CACHE/bench/post), `--jobs` at a time with `--threads` rayon threads each,
 cached by the scene, the binary's sha256 and the thread count (the key is written beside the
 run as RUNS/NAME.key once it has finished). Writes OUT/post_buckling.csv (one row per case)
-and OUT/post_buckling.png (energy against the load per case; the energy at the last load
-against the degrees of freedom). Units: eV, A; energies relative to the relaxed, clamped
+and OUT/post_buckling.png (energy against the load per case; the energy at the post-buckling
+strain against the degrees of freedom). The post-buckling strain is the largest load that
+every case reached converged (a fine mesh can stop early: a ridge sharper than the lattice
+brings a second neighbour inside the 2 A cutoff, and the run ends marked incomplete; its
+converged steps still count). Units: eV, A; energies relative to the relaxed, clamped
 tube; strain dimensionless.
 
 Columns: `case`, `span_a`, `columns` (around, per wall), `axial_spans`, `quadrature`, `dofs`,
 `wall_s` (the whole process), `evaluations` (over the run, relaxation included),
 `buckling_strain` (cntqc's: the reaction's first drop), `energy_pre_ev` (at the last step
-before that drop, pre-buckling), `energy_post_ev` (at the last load), `post_strain`, `phase`
-there, and of the outer wall there `wave_number`, `axial_wavelength_a`,
-`periodic_amplitude_a` (`src/morphology.rs`), `error_vs_limit` (E / E0 - 1 at the last
-load). The cases marked `"uniform"` give the limit E0 of E(h) = E0 + c h^p (least squares,
-p on a grid), written to OUT/post_buckling_limit.json with p and the residual.
+before that drop, pre-buckling), `energy_post_ev` (at `post_strain`), `phase` there, `complete`,
+`last_converged_strain`, and of the outer wall there `wave_number`, `axial_wavelength_a`,
+`periodic_amplitude_a` (`src/morphology.rs`), `error_vs_limit` (E / E0 - 1 at
+`post_strain`). The three finest cases marked `"uniform"` give the limit E0 of E(h) = E0 +
+c h^p (p on a grid; the order is not constant from 1 to 2.5 A), written to
+OUT/post_buckling_limit.json with p.
 """
 
 from __future__ import annotations
@@ -46,7 +50,8 @@ from cntqc_calib.cache import write_text_atomic  # noqa: E402
 
 COLUMNS = ["case", "span_a", "columns", "axial_spans", "quadrature", "dofs", "wall_s",
            "evaluations", "buckling_strain", "energy_pre_ev", "energy_post_ev", "post_strain",
-           "phase", "wave_number", "axial_wavelength_a", "periodic_amplitude_a"]
+           "phase", "complete", "last_converged_strain", "wave_number", "axial_wavelength_a",
+           "periodic_amplitude_a"]
 
 
 def scenes(cfg: dict, repo: Path = REPO) -> dict[str, dict]:
@@ -65,8 +70,14 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def collect(name: str, run: Path, wall_s: float | None) -> dict:
-    """The row of one finished run directory."""
+def converged_loads(run: Path) -> set[float]:
+    return {round(float(r["load"]), 10) for r in read_csv(run / "steps.csv")
+            if r["converged"] == "true"}
+
+
+def collect(name: str, run: Path, wall_s: float | None, strain: float | None = None) -> dict:
+    """The row of one run directory, its post-buckling energy at `strain` (default: its last
+    converged load)."""
     prov = json.loads((run / "provenance.json").read_text())
     steps = [r for r in read_csv(run / "steps.csv") if r["converged"] == "true"]
     if not steps:
@@ -75,6 +86,11 @@ def collect(name: str, run: Path, wall_s: float | None) -> dict:
     walls = prov["mesh"]["walls"]
     buck = summ.get("buckling_load")
     last = steps[-1]
+    if strain is not None:
+        at = [r for r in steps if abs(float(r["load"]) - strain) < 1e-9]
+        if not at:
+            raise SystemExit(f"error: {run}: no converged step at strain {strain}")
+        last = at[0]
     pre = [r for r in steps if buck is None or float(r["load"]) <= float(buck) + 1e-12]
     morph = [r for r in read_csv(run / "morphology.csv") if r["step"] == last["step"]]
     outer = max(morph, key=lambda r: int(r["wall"])) if morph else {}
@@ -92,6 +108,8 @@ def collect(name: str, run: Path, wall_s: float | None) -> dict:
         "energy_post_ev": float(last["energy_ev"]),
         "post_strain": float(last["load"]),
         "phase": last["phase"],
+        "complete": bool(prov.get("complete")),
+        "last_converged_strain": float(steps[-1]["load"]),
         "wave_number": outer.get("wave_number"),
         "axial_wavelength_a": outer.get("axial_wavelength_a") or None,
         "periodic_amplitude_a": outer.get("periodic_amplitude_a"),
@@ -107,7 +125,7 @@ def extrapolate(h: list[float], e: list[float]) -> dict | None:
         return None
     h, e = np.asarray(h, float), np.asarray(e, float)
     best = None
-    for p in np.arange(0.5, 6.0001, 0.01):
+    for p in np.arange(0.5, 12.0001, 0.01):
         a = np.stack([np.ones_like(h), h ** p], axis=1)
         coef, *_ = np.linalg.lstsq(a, e, rcond=None)
         res = float(np.sum((a @ coef - e) ** 2))
@@ -149,11 +167,16 @@ def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, job
             proc, key, t0 = active.pop(name)
             wall = time.monotonic() - t0
             err = proc.stderr.read()
-            if proc.returncode != 0:
-                raise SystemExit(f"error: case {name} failed (exit {proc.returncode}): {err[-2000:]}")
-            write_text_atomic(runs / f"{name}.key", json.dumps({"key": key, "wall_s": wall}))
+            if not (runs / name / "provenance.json").is_file():
+                raise SystemExit(f"error: case {name} failed (exit {proc.returncode}) before "
+                                 f"writing its run: {err[-2000:]}")
+            # A run that stopped early (it is marked incomplete) still has its converged
+            # steps; it is kept and reported with the reason.
+            why = err.strip().splitlines()[-1] if proc.returncode != 0 and err.strip() else None
+            write_text_atomic(runs / f"{name}.key",
+                              json.dumps({"key": key, "wall_s": wall, "stopped": why}))
             times[name] = wall
-            print(f"  {name}: done in {wall:.0f} s", flush=True)
+            print(f"  {name}: {'stopped early' if why else 'done'} in {wall:.0f} s", flush=True)
     return times
 
 
@@ -218,15 +241,20 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: {a.config}: no case {unknown}; cases: {sorted(todo)}")
         todo = {k: v for k, v in todo.items() if k in a.cases}
     times = run_cases(todo, a.runs, a.binary, a.threads, a.jobs)
-    rows = [collect(n, a.runs / n, times.get(n)) for n in todo]
+    common = set.intersection(*(converged_loads(a.runs / n) for n in todo))
+    if not common:
+        raise SystemExit("error: the cases share no converged load")
+    strain = max(common)
+    rows = [collect(n, a.runs / n, times.get(n), strain) for n in todo]
     curves = {n: [(float(r["load"]), float(r["energy_ev"]))
                   for r in read_csv(a.runs / n / "steps.csv") if r["converged"] == "true"]
               for n in todo}
-    # The h -> 0 limit from the cases marked uniform, and each case against it.
+    # The h -> 0 limit from the three finest cases marked uniform (the order of convergence
+    # is not constant over 1 to 2.5 A), and each case against it.
     flagged = {c["name"] for c in cfg["cases"] if c.get("uniform")}
     uniform = sorted((float(r["span_a"]), r["energy_post_ev"]) for r in rows
                      if r["case"] in flagged)
-    fit = extrapolate(*zip(*uniform)) if len(uniform) >= 3 else None
+    fit = extrapolate(*zip(*uniform[:3])) if len(uniform) >= 3 else None
     for r in rows:
         r["error_vs_limit"] = (r["energy_post_ev"] / fit["energy_limit_ev"] - 1) if fit else None
     buf = io.StringIO()
@@ -237,7 +265,7 @@ def main(argv=None) -> int:
     if fit:
         write_text_atomic(a.out / "post_buckling_limit.json", json.dumps(
             {**fit, "post_strain": rows[0]["post_strain"],
-             "definition": "E(h) = E0 + c h^p, least squares over the uniform cases; "
+             "definition": "E(h) = E0 + c h^p through the three finest uniform cases; "
                            "error_vs_limit = E / E0 - 1"}, indent=2) + "\n")
         print(f"limit h -> 0: E0 = {fit['energy_limit_ev']:.2f} eV, order p = {fit['order']:.2f}, "
               f"rms residual {fit['rms_residual_ev']:.3f} eV over spans {fit['spans_a']}")
