@@ -55,6 +55,19 @@ fn defaults_fill_a_minimal_scene() {
     let m = s.mesh_of(1, 1.42);
     assert_eq!(m.columns, (42.6f64 / 2.5).round() as usize);
     assert_eq!(m.axial_spans, 8);
+    // An anisotropic mesh: the columns from around_span_a, the axial spans from span_a.
+    let aniso = parse(&GOOD.replace(
+        "\"length_a\": 20.0,",
+        "\"length_a\": 20.0, \"mesh\": {\"span_a\": 2.5, \"around_span_a\": 1.25},",
+    ))
+    .unwrap();
+    let m = aniso.mesh_of(1, 1.42);
+    assert_eq!(m.columns, (42.6f64 / 1.25).round() as usize);
+    assert_eq!(m.axial_spans, 8);
+    // Unset, the field is not serialised (sweep case keys stay what they were).
+    assert!(!serde_json::to_string(&s.mesh)
+        .unwrap()
+        .contains("around_span_a"));
     let off =
         parse(&GOOD.replace("\"length_a\": 20.0,", "\"length_a\": 20.0, \"vdw\": null,")).unwrap();
     assert!(off.vdw.is_none());
@@ -216,6 +229,16 @@ fn bad_scenes_name_the_file_and_the_field() {
             "\"length_a\": 20.0",
             "\"length_a\": 20.0, \"mesh\": {\"axial_spans\": 0}",
             &["`mesh.axial_spans`"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"around_span_a\": 0.0}",
+            &["`mesh.around_span_a`", "positive"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"mesh\": {\"around_span_a\": 1.0, \"columns\": [8, 17]}",
+            &["`mesh.around_span_a`", "not both"],
         ),
         (
             "\"length_a\": 20.0",

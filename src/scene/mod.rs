@@ -121,7 +121,8 @@ fn default_quadrature() -> [usize; 2] {
 }
 
 /// The discretisation. Columns around wall i: `columns[i]` if given, else
-/// max(min_columns, round(circumference / span_a)); axial spans: `axial_spans` if given,
+/// max(min_columns, round(circumference / around_span_a)), `around_span_a` defaulting to
+/// `span_a`; axial spans: `axial_spans` if given,
 /// else max(1, round(length / span_a)), or with `end_span_a` the count whose graded spans
 /// ([`AxialGrading`]) are about `span_a` in the middle.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -135,6 +136,12 @@ pub struct MeshSpec {
     pub columns: Option<Vec<usize>>,
     #[serde(default)]
     pub axial_spans: Option<usize>,
+    /// Span around the circumference (A) where it differs from `span_a`: an anisotropic mesh.
+    /// After buckling the error of a coarse mesh lies mostly around the walls
+    /// (bench/post_buckling.py). Absent: `span_a` (and absent from the serialised scene, as
+    /// the grading fields).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub around_span_a: Option<f64>,
     /// Intra-wall Gauss points per span, [around, along].
     #[serde(default = "default_quadrature")]
     pub quadrature: [usize; 2],
@@ -156,6 +163,7 @@ impl Default for MeshSpec {
             min_columns: default_min_columns(),
             columns: None,
             axial_spans: None,
+            around_span_a: None,
             quadrature: default_quadrature(),
             end_span_a: None,
             end_zone_a: None,
@@ -653,6 +661,16 @@ impl Scene {
         }
         positive("length_a", self.length_a)?;
         positive("mesh.span_a", self.mesh.span_a)?;
+        if let Some(a) = self.mesh.around_span_a {
+            positive("mesh.around_span_a", a)?;
+            if self.mesh.columns.is_some() {
+                return bad(
+                    "mesh.around_span_a",
+                    a.to_string(),
+                    "give either around_span_a or columns, not both",
+                );
+            }
+        }
         if self.mesh.min_columns < 3 {
             return bad(
                 "mesh.min_columns",
@@ -1059,7 +1077,8 @@ impl Scene {
         let columns = match &self.mesh.columns {
             Some(c) => c[i],
             None => {
-                ((circumference / self.mesh.span_a).round() as usize).max(self.mesh.min_columns)
+                let around = self.mesh.around_span_a.unwrap_or(self.mesh.span_a);
+                ((circumference / around).round() as usize).max(self.mesh.min_columns)
             }
         };
         let grading = self.grading();
