@@ -3,7 +3,7 @@
 buckling strain and the post-buckling pattern move with the mesh (issue 8: resolution error
 or another branch?).
 
-    python bench/post_buckling.py [--cases NAME ...] [--jobs 2] [--threads 1]
+    python bench/post_buckling.py [--cases NAME ...] [--strain S] [--jobs 2] [--threads 1]
                                   [--config bench/post_buckling.json] [--out bench]
 
 Each case of the config is a scene variant (base scene, `common`, then the case's `override`,
@@ -12,8 +12,8 @@ deep-merged as in make bench). It runs `cntqc run SCENE --out RUNS/NAME --force 
 cached by the scene, the binary's sha256 and the thread count (the key is written beside the
 run as RUNS/NAME.key once it has finished). Writes OUT/post_buckling.csv (one row per case)
 and OUT/post_buckling.png (energy against the load per case; the energy at the post-buckling
-strain against the degrees of freedom). The post-buckling strain is the largest load that
-every case reached converged (a fine mesh can stop early: a ridge sharper than the lattice
+strain against the degrees of freedom). The post-buckling strain is `--strain`, or the
+config's `strain`, or else the largest load that every case reached converged (a fine mesh can stop early: a ridge sharper than the lattice
 brings a second neighbour inside the 2 A cutoff, and the run ends marked incomplete; its
 converged steps still count). Units: eV, A; energies relative to the relaxed, clamped
 tube; strain dimensionless.
@@ -75,9 +75,10 @@ def converged_loads(run: Path) -> set[float]:
             if r["converged"] == "true"}
 
 
-def collect(name: str, run: Path, wall_s: float | None, strain: float | None = None) -> dict:
+def collect(name: str, run: Path, wall_s: float | None, strain: float | None = None,
+            allow_missing: bool = False) -> dict:
     """The row of one run directory, its post-buckling energy at `strain` (default: its last
-    converged load)."""
+    converged load; with `allow_missing`, None where the run stopped before it)."""
     prov = json.loads((run / "provenance.json").read_text())
     steps = [r for r in read_csv(run / "steps.csv") if r["converged"] == "true"]
     if not steps:
@@ -86,11 +87,13 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
     walls = prov["mesh"]["walls"]
     buck = summ.get("buckling_load")
     last = steps[-1]
+    reached = True
     if strain is not None:
         at = [r for r in steps if abs(float(r["load"]) - strain) < 1e-9]
-        if not at:
+        if not at and not allow_missing:
             raise SystemExit(f"error: {run}: no converged step at strain {strain}")
-        last = at[0]
+        reached = bool(at)
+        last = at[0] if at else last
     pre = [r for r in steps if buck is None or float(r["load"]) <= float(buck) + 1e-12]
     morph = [r for r in read_csv(run / "morphology.csv") if r["step"] == last["step"]]
     outer = max(morph, key=lambda r: int(r["wall"])) if morph else {}
@@ -105,14 +108,14 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
         "evaluations": prov["relaxation"]["evaluations"] + sum(int(r["evaluations"]) for r in steps),
         "buckling_strain": buck,
         "energy_pre_ev": float(pre[-1]["energy_ev"]) if pre else None,
-        "energy_post_ev": float(last["energy_ev"]),
-        "post_strain": float(last["load"]),
-        "phase": last["phase"],
+        "energy_post_ev": float(last["energy_ev"]) if reached else None,
+        "post_strain": strain if strain is not None else float(last["load"]),
+        "phase": last["phase"] if reached else None,
         "complete": bool(prov.get("complete")),
         "last_converged_strain": float(steps[-1]["load"]),
-        "wave_number": outer.get("wave_number"),
-        "axial_wavelength_a": outer.get("axial_wavelength_a") or None,
-        "periodic_amplitude_a": outer.get("periodic_amplitude_a"),
+        "wave_number": outer.get("wave_number") if reached else None,
+        "axial_wavelength_a": (outer.get("axial_wavelength_a") or None) if reached else None,
+        "periodic_amplitude_a": outer.get("periodic_amplitude_a") if reached else None,
     }
 
 
@@ -195,7 +198,7 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     a.set_ylabel("energy (eV)")
     a.legend(fontsize=7)
     a.grid(alpha=0.3)
-    for r in rows:
+    for r in [r for r in rows if r["energy_post_ev"] is not None]:
         uniform = "_" not in r["case"]
         b.plot(r["dofs"], r["energy_post_ev"], "o" if uniform else "s", ms=6,
                mfc="C0" if uniform else "none", mec="C0")
@@ -223,6 +226,9 @@ def main(argv=None) -> int:
     ap.add_argument("--config", type=Path, default=REPO / "bench" / "post_buckling.json")
     ap.add_argument("--cases", nargs="*", help="only these cases (default: all)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--strain", type=float, default=None,
+                    help="compare at this load (default: the largest every case reached); "
+                         "cases that stopped before it are listed without an energy")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=REPO / "bench")
     cache = Path(os.environ.get("CNTQC_CACHE", Path.home() / ".cache" / "cntqc"))
@@ -241,11 +247,17 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: {a.config}: no case {unknown}; cases: {sorted(todo)}")
         todo = {k: v for k, v in todo.items() if k in a.cases}
     times = run_cases(todo, a.runs, a.binary, a.threads, a.jobs)
-    common = set.intersection(*(converged_loads(a.runs / n) for n in todo))
-    if not common:
-        raise SystemExit("error: the cases share no converged load")
-    strain = max(common)
-    rows = [collect(n, a.runs / n, times.get(n), strain) for n in todo]
+    if a.strain is None:
+        a.strain = cfg.get("strain")
+    if a.strain is None:
+        common = set.intersection(*(converged_loads(a.runs / n) for n in todo))
+        if not common:
+            raise SystemExit("error: the cases share no converged load")
+        strain = max(common)
+    else:
+        strain = a.strain
+    rows = [collect(n, a.runs / n, times.get(n), strain, allow_missing=a.strain is not None)
+            for n in todo]
     curves = {n: [(float(r["load"]), float(r["energy_ev"]))
                   for r in read_csv(a.runs / n / "steps.csv") if r["converged"] == "true"]
               for n in todo}
@@ -253,10 +265,11 @@ def main(argv=None) -> int:
     # is not constant over 1 to 2.5 A), and each case against it.
     flagged = {c["name"] for c in cfg["cases"] if c.get("uniform")}
     uniform = sorted((float(r["span_a"]), r["energy_post_ev"]) for r in rows
-                     if r["case"] in flagged)
+                     if r["case"] in flagged and r["energy_post_ev"] is not None)
     fit = extrapolate(*zip(*uniform[:3])) if len(uniform) >= 3 else None
     for r in rows:
-        r["error_vs_limit"] = (r["energy_post_ev"] / fit["energy_limit_ev"] - 1) if fit else None
+        r["error_vs_limit"] = (r["energy_post_ev"] / fit["energy_limit_ev"] - 1
+                               if fit and r["energy_post_ev"] is not None else None)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS + ["error_vs_limit"], lineterminator="\n")
     w.writeheader()
