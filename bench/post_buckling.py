@@ -192,9 +192,11 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
     for name, pts in curves.items():
-        x, y = zip(*pts)
-        a.plot([100 * v for v in x], y, "-", lw=1.0, label=name)
-    a.set_xlabel("compressive strain (%)")
+        late = [(x, y) for x, y in pts if x >= 0.05]  # buckling and after (all meshes agree before)
+        if late:
+            x, y = zip(*late)
+            a.plot([100 * v for v in x], y, "-", lw=1.0, label=name)
+    a.set_xlabel("compressive strain (%), from 5 %")
     a.set_ylabel("energy (eV)")
     a.legend(fontsize=7)
     a.grid(alpha=0.3)
@@ -210,7 +212,7 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
         b.legend(fontsize=8)
     b.set_xscale("log")
     b.set_xlabel("degrees of freedom")
-    b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.1f} % (eV)")
+    b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.2f} % (eV)")
     b.set_title("filled: uniform refinement; open: one direction or quadrature", fontsize=9)
     b.grid(alpha=0.3, which="both")
     fig.suptitle("Fig. 4 DWCNT after buckling: energy against resolution (local vdW, graded ends)",
