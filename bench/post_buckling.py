@@ -65,22 +65,23 @@ def scenes(cfg: dict, repo: Path = REPO) -> dict[str, dict]:
     return out
 
 
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+def converged_steps(run: Path) -> list[dict]:
+    """The converged rows of a run's steps.csv."""
+    return [r for r in M.read_csv_rows(run / "steps.csv") if r["converged"] == "true"]
 
 
-def converged_loads(run: Path) -> set[float]:
-    return {round(float(r["load"]), 10) for r in read_csv(run / "steps.csv")
-            if r["converged"] == "true"}
+def converged_loads(steps: list[dict]) -> set[float]:
+    """The loads of converged steps (rounded, so that equal grid loads compare equal)."""
+    return {round(float(r["load"]), 10) for r in steps}
 
 
 def collect(name: str, run: Path, wall_s: float | None, strain: float | None = None,
-            allow_missing: bool = False) -> dict:
+            allow_missing: bool = False, steps: list[dict] | None = None) -> dict:
     """The row of one run directory, its post-buckling energy at `strain` (default: its last
-    converged load; with `allow_missing`, None where the run stopped before it)."""
+    converged load; with `allow_missing`, None where the run stopped before it); `steps`: its
+    converged steps if already read."""
     prov = json.loads((run / "provenance.json").read_text())
-    steps = [r for r in read_csv(run / "steps.csv") if r["converged"] == "true"]
+    steps = converged_steps(run) if steps is None else steps
     if not steps:
         raise SystemExit(f"error: {run}/steps.csv: no converged step; rerun case {name}")
     summ = prov["summary"]
@@ -95,7 +96,7 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
         reached = bool(at)
         last = at[0] if at else last
     pre = [r for r in steps if buck is None or float(r["load"]) <= float(buck) + 1e-12]
-    morph = [r for r in read_csv(run / "morphology.csv") if r["step"] == last["step"]]
+    morph = [r for r in M.read_csv_rows(run / "morphology.csv") if r["step"] == last["step"]]
     outer = max(morph, key=lambda r: int(r["wall"])) if morph else {}
     return {
         "case": name,
@@ -120,7 +121,7 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
 
 
 def extrapolate(h: list[float], e: list[float]) -> dict | None:
-    """E(h) = E0 + c h^p by least squares (p on a grid from 0.5 to 6, E0 and c linear): the
+    """E(h) = E0 + c h^p by least squares (p on a grid from 0.5 to 12, E0 and c linear): the
     h -> 0 limit of a uniformly refined sequence (at least three spans)."""
     import numpy as np
 
@@ -184,7 +185,9 @@ def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, job
 
 
 def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Path,
-         fit: dict | None = None) -> None:
+         fit: dict | None = None, uniform: set[str] = frozenset()) -> None:
+    """Energy against strain per case; energy at the post-buckling strain against DOFs (filled:
+    the cases in `uniform`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,9 +204,9 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     a.legend(fontsize=7)
     a.grid(alpha=0.3)
     for r in [r for r in rows if r["energy_post_ev"] is not None]:
-        uniform = "_" not in r["case"]
-        b.plot(r["dofs"], r["energy_post_ev"], "o" if uniform else "s", ms=6,
-               mfc="C0" if uniform else "none", mec="C0")
+        filled = r["case"] in uniform
+        b.plot(r["dofs"], r["energy_post_ev"], "o" if filled else "s", ms=6,
+               mfc="C0" if filled else "none", mec="C0")
         b.annotate(r["case"], (r["dofs"], r["energy_post_ev"]), fontsize=7,
                    xytext=(4, 3), textcoords="offset points")
     if fit:
@@ -251,18 +254,17 @@ def main(argv=None) -> int:
     times = run_cases(todo, a.runs, a.binary, a.threads, a.jobs)
     if a.strain is None:
         a.strain = cfg.get("strain")
+    steps = {n: converged_steps(a.runs / n) for n in todo}
     if a.strain is None:
-        common = set.intersection(*(converged_loads(a.runs / n) for n in todo))
+        common = set.intersection(*(converged_loads(steps[n]) for n in todo))
         if not common:
             raise SystemExit("error: the cases share no converged load")
         strain = max(common)
     else:
         strain = a.strain
-    rows = [collect(n, a.runs / n, times.get(n), strain, allow_missing=a.strain is not None)
-            for n in todo]
-    curves = {n: [(float(r["load"]), float(r["energy_ev"]))
-                  for r in read_csv(a.runs / n / "steps.csv") if r["converged"] == "true"]
-              for n in todo}
+    rows = [collect(n, a.runs / n, times.get(n), strain, allow_missing=a.strain is not None,
+                    steps=steps[n]) for n in todo]
+    curves = {n: [(float(r["load"]), float(r["energy_ev"])) for r in steps[n]] for n in todo}
     # The h -> 0 limit from the three finest cases marked uniform (the order of convergence
     # is not constant over 1 to 2.5 A), and each case against it.
     flagged = {c["name"] for c in cfg["cases"] if c.get("uniform")}
@@ -285,7 +287,7 @@ def main(argv=None) -> int:
         print(f"limit h -> 0: E0 = {fit['energy_limit_ev']:.2f} eV, order p = {fit['order']:.2f}, "
               f"rms residual {fit['rms_residual_ev']:.3f} eV over spans {fit['spans_a']}")
     write_text_atomic(a.out / "post_buckling.csv", buf.getvalue())
-    plot(rows, curves, a.out / "post_buckling.png", fit)
+    plot(rows, curves, a.out / "post_buckling.png", fit, flagged)
     print(buf.getvalue())
     print(f"wrote {a.out / 'post_buckling.csv'} and {a.out / 'post_buckling.png'}")
     return 0

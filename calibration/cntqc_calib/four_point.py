@@ -4,7 +4,7 @@ the morphology of the compressed side along the whole tube, loading rollers incl
     python -m cntqc_calib.four_point RUN_DIR --scene SCENE.json [--log RUN.log] [--out PNG]
 
 RUN_DIR is a `cntqc run --out` directory or its `.partial` staging directory (an unfinished
-run leaves its snapshots there; `steps.csv` is written only at the end). The run's own
+run leaves its snapshots and its step tables, rewritten after every step, there). The run's own
 summary analyses the middle 80 % of the central span, away from the rollers' contacts; this
 tool looks at the rest too, because a pattern that forms under a loading roller, where the
 moment is largest and the contact dents the wall, is not in that window.
@@ -31,11 +31,13 @@ loading rollers sit at z = L/2 -+ load_span/2. Per snapshot:
   line (theta = 0), from the strongest discrete Fourier mode with at least two waves in the
   region (None if the region is shorter than two rows per wave).
 
-`--log` reads the progress lines of `cntqc run` (stderr) for each step's deflection, energy
-and moment (eV; 1 eV = 0.1602177 nN nm). Writes `RUN_DIR/four_point.csv` (long table:
+Each step's deflection, energy, moment and phase come from the run's `steps.csv` (`load`,
+`energy_ev`, `moment_nn_nm`, `phase`), or, with `--log` (runs whose staging directory holds no
+step table), from the progress lines of `cntqc run` (stderr; moment in eV, 1 eV = 0.1602177
+nN nm). Writes `RUN_DIR/four_point.csv` (long table:
 step, wall, region, ...), `RUN_DIR/four_point_steps.csv` (step, curvature, moment) and a PNG
 (the outer wall's compressed line per step with the rollers marked; moment against
-curvature when a log is given). Units: A, eV, nm^-1 and nN nm as the columns say.
+curvature when the moments are known). Units: A, eV, nm^-1 and nN nm as the columns say.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bench_metrics import savefig_atomic
+from .bench_metrics import read_csv_rows, savefig_atomic
 from .cache import write_text_atomic
 from .wall_map import WallMapError, read_vtu, ripple_field, snapshots, wall_grid
 
@@ -176,7 +178,7 @@ STEP_LINE = re.compile(
 
 
 def read_log(path: Path) -> dict[int, dict]:
-    """Step -> deflection (A), energy (eV), moment (eV), phase, from `cntqc run` stderr."""
+    """Step -> deflection (A), energy (eV), moment (nN nm), phase, from `cntqc run` stderr."""
     try:
         text = Path(path).read_text()
     except OSError as e:
@@ -184,9 +186,26 @@ def read_log(path: Path) -> dict[int, dict]:
     out = {}
     for m in STEP_LINE.finditer(text):
         out[int(m.group(1))] = {"deflection_a": float(m.group(3)), "energy_ev": float(m.group(4)),
-                                "moment_ev": float(m.group(5)), "phase": m.group(6)}
+                                "moment_nn_nm": float(m.group(5)) * EV_TO_NN_NM,
+                                "phase": m.group(6)}
     if not out:
         raise WallMapError(f"{path}: no step lines; give the stderr of `cntqc run` (not --quiet)")
+    return out
+
+
+def read_steps(run_dir: Path) -> dict[int, dict] | None:
+    """The same from the run's own `steps.csv` (None if the directory has none)."""
+    path = Path(run_dir) / "steps.csv"
+    if not path.is_file():
+        return None
+    out = {}
+    for r in read_csv_rows(path):
+        try:
+            out[int(r["step"])] = {"deflection_a": float(r["load"]),
+                                   "energy_ev": float(r["energy_ev"]),
+                                   "moment_nn_nm": float(r["moment_nn_nm"]), "phase": r["phase"]}
+        except (KeyError, ValueError) as e:
+            raise WallMapError(f"{path}: bad or missing column {e}; is it a four-point run?") from e
     return out
 
 
@@ -218,13 +237,13 @@ def _csv(rows, cols) -> str:
     return ",".join(cols) + "\n" + "".join(",".join(fmt(r.get(c)) for c in cols) + "\n" for r in rows)
 
 
-def plot(steps, lines, geom, log, title, out: Path) -> None:
+def plot(steps, lines, geom, title, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    two = log is not None
+    two = any("moment_nn_nm" in r for r in steps)
     fig, axes = plt.subplots(1, 2 if two else 1, figsize=(13 if two else 9, 5.5), dpi=110,
                              squeeze=False, gridspec_kw={"width_ratios": [2, 1]} if two else None)
     ax = axes[0, 0]
@@ -242,8 +261,8 @@ def plot(steps, lines, geom, log, title, out: Path) -> None:
     ax.set_title("compressed side (theta = 0) of the outer wall", fontsize=10, loc="left")
     if two:
         ax2 = axes[0, 1]
-        kap = {r["step"]: r["curvature_per_nm"] for r in steps}
-        pts = sorted((kap[s], log[s]["moment_ev"] * EV_TO_NN_NM) for s in kap if s in log)
+        pts = sorted((r["curvature_per_nm"], r["moment_nn_nm"]) for r in steps
+                     if "moment_nn_nm" in r)
         if pts:
             x, y = zip(*pts)
             ax2.plot(x, y, "o-", ms=4)
@@ -262,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", type=Path, help="a `cntqc run --out` directory (or its .partial)")
     ap.add_argument("--scene", type=Path, required=True, help="the run's scene file")
-    ap.add_argument("--log", type=Path, default=None, help="the run's stderr (moments)")
+    ap.add_argument("--log", type=Path, default=None,
+                    help="the run's stderr, for moments where RUN_DIR has no steps.csv")
     ap.add_argument("--window", type=float, default=0.8)
     ap.add_argument("--roller-zone", type=float, default=60.0, help="A about each roller")
     ap.add_argument("--core", type=float, default=12.0, help="A about a loading roller: its dent")
@@ -275,19 +295,16 @@ def main(argv: list[str] | None = None) -> int:
         if not 0 <= a.core < a.roller_zone:
             raise WallMapError(f"--core {a.core} must lie in [0, --roller-zone {a.roller_zone})")
         geom = Geometry.of_scene(a.scene)
-        log = read_log(a.log) if a.log else None
+        table = read_log(a.log) if a.log else read_steps(a.run_dir)
         steps, rows, lines = analyse(a.run_dir, geom, a.window, a.roller_zone, a.half_angle, a.core)
         for r in steps:
-            if log and r["step"] in log:
-                e = log[r["step"]]
-                r.update(deflection_a=e["deflection_a"], energy_ev=e["energy_ev"],
-                         moment_nn_nm=e["moment_ev"] * EV_TO_NN_NM, phase=e["phase"])
+            r.update((table or {}).get(r["step"], {}))
         write_text_atomic(a.run_dir / "four_point_steps.csv", _csv(
             steps, ["step", "deflection_a", "curvature_per_nm", "moment_nn_nm", "energy_ev", "phase"]))
         write_text_atomic(a.run_dir / "four_point.csv", _csv(
             rows, ["step", "wall", "region", "inward_a", "outward_a", "periodic_a", "wavelength_a"]))
         out = a.out or a.run_dir / "four_point.png"
-        plot(steps, lines, geom, log, f"{a.run_dir.name}: four-point bending", out)
+        plot(steps, lines, geom, f"{a.run_dir.name}: four-point bending", out)
         for r in steps:
             at = [x for x in rows if x["step"] == r["step"]]
             best = {g: max((x["periodic_a"] for x in at if x["region"] == g),

@@ -102,6 +102,24 @@ def test_main_reads_snapshots_and_the_log_and_writes_tables_and_a_plot(tmp_path,
     assert "step 2: kappa 0.00100" in capsys.readouterr().out
 
 
+def test_without_a_log_the_moments_come_from_the_runs_steps_csv(tmp_path, capsys):
+    run = tmp_path / "run.partial"
+    (run / "morphology").mkdir(parents=True)
+    pts, _ = bent_wall(na=24, nb=217, radius=33.9, length=1080.0, bend_radius=10000.0)
+    write_vtu(run / "morphology" / "step_0003.vtu", [along_z(pts)])
+    (run / "steps.csv").write_text(
+        "step,target_step,load,energy_ev,reaction,moment_nn_nm,phase\n"
+        "3,3,30.0,332.8,2123.1,340.16,I\n")
+    scene = tmp_path / "fp.json"
+    scene.write_text(json.dumps({"length_a": 1080.0, "loading": {
+        "kind": "four_point_bending", "support_span_a": 980.0, "load_span_a": 630.0}}))
+    assert four_point.main([str(run), "--scene", str(scene)]) == 0
+    rows = (run / "four_point_steps.csv").read_text().splitlines()
+    assert rows[1].split(",")[0:2] == ["3", "30"]
+    assert rows[1].split(",")[3:] == ["340.16", "332.8", "I"]
+    assert "M 340 nN nm" in capsys.readouterr().out
+
+
 def test_a_scene_of_another_load_or_a_log_without_steps_is_refused(tmp_path, capsys):
     scene = tmp_path / "c.json"
     scene.write_text(json.dumps({"length_a": 60.0, "loading": {"kind": "compression"}}))

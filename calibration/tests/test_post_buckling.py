@@ -61,7 +61,7 @@ def test_a_run_directory_reads_back_as_one_row(tmp_path):
     assert row["wave_number"] == "2" and row["periodic_amplitude_a"] == "1.9"
     assert row["complete"] is False and row["last_converged_strain"] == pytest.approx(0.06)
     # At a common strain that every case reached.
-    assert pb.converged_loads(run) == {0.02, 0.04, 0.06}
+    assert pb.converged_loads(pb.converged_steps(run)) == {0.02, 0.04, 0.06}
     assert pb.collect("span2.5", run, 12.5, strain=0.04)["energy_post_ev"] == 40.0
     with pytest.raises(SystemExit, match="no converged step at strain 0.08"):
         pb.collect("span2.5", run, 12.5, strain=0.08)
