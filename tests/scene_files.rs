@@ -218,6 +218,21 @@ fn bad_scenes_name_the_file_and_the_field() {
             "\"length_a\": 20.0, \"solver\": {\"preconditioner_stress\": 1.5}",
             &["`solver.preconditioner_stress`", "between 0"],
         ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"solver\": {\"preconditioner\": \"shell\", \"escape\": {\"lanczos_steps\": 1}}",
+            &["`solver.escape.lanczos_steps` = 1", "at least 2"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"solver\": {\"escape\": {}}",
+            &["`solver.escape`", "rebuilds of the shell preconditioner"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"solver\": {\"preconditioner\": \"shell\", \"escape\": {\"first_step_a\": 0.5, \"max_step_a\": 0.1}}",
+            &["`solver.escape.max_step_a` = 0.1", "at least first_step_a"],
+        ),
         ("\"name\": \"tiny\",", "", &["missing field `name`"]),
         (
             "\"name\": \"tiny\"",

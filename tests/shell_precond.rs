@@ -1,7 +1,8 @@
 //! The shell preconditioner and the preconditioned L-BFGS (`src/shell/precond.rs`,
 //! `src/shell/plbfgs.rs`): P^-1 is symmetric positive definite on the free DOFs and zero on
 //! the held ones, and a preconditioned load path reaches the same equilibria as plain
-//! L-BFGS (to 1e-6 relative at 1e-7 eV/A) in fewer evaluations.
+//! L-BFGS (to 1e-6 relative at 1e-7 eV/A) in fewer evaluations; searches for unstable modes
+//! on a stable path find none and leave the equilibria as they are.
 
 mod common;
 
@@ -115,6 +116,46 @@ fn preconditioned_path_matches_plain_lbfgs_with_fewer_evaluations() {
     // Measured 30 against 162 (76 before the rigid-body motions were projected out of the
     // free relaxation's P^-1, which took 150 evaluations with the band ordering).
     assert!(evals(&pre) * 3 < evals(&plain));
+}
+
+/// The escape from unstable states (`solver.escape`, src/shell/escape.rs) on a stable load
+/// path: forced to look at every rebuild (every 3 iterations), it finds every lowest mode
+/// stable, takes no step and so ends on the same equilibria as the run without it, at the
+/// cost of its Lanczos evaluations (recorded in the steps).
+#[test]
+fn escape_searches_on_a_stable_path_change_nothing_but_the_evaluations() {
+    let rebo = common::rebo(Cutoff::MtbG2);
+    let path = Path::new("test");
+    let with = |escape: bool| {
+        let mut s = scene(VdwModel::Local, PreconditionerKind::Shell);
+        s.solver.refresh_preconditioner_after = 3;
+        s.solver.escape = escape.then(cntqc::shell::escape::EscapeOptions::default);
+        run_scene(&s, path, &rebo, &mut |_| {}).unwrap()
+    };
+    let (off, on) = (with(false), with(true));
+    let mut searched = 0;
+    for (a, b) in off.run.records.iter().zip(&on.run.records).skip(1) {
+        let rel = (a.energy.total() - b.energy.total()).abs() / a.energy.total().abs();
+        println!(
+            "strain {:.4}: {:.8} eV ({} evaluations) vs with searches {:.8} eV ({}, lowest curvature {:.3e}, {} escapes)",
+            a.load,
+            a.energy.total(),
+            a.evaluations,
+            b.energy.total(),
+            b.evaluations,
+            b.lowest_curvature,
+            b.escapes
+        );
+        assert!(rel < 1e-6, "{rel}");
+        assert_eq!(b.escapes, 0);
+        assert!(a.lowest_curvature.is_nan());
+        if b.lowest_curvature.is_finite() {
+            searched += 1;
+            assert!(b.lowest_curvature > 0.0, "{}", b.lowest_curvature);
+            assert!(b.evaluations > a.evaluations);
+        }
+    }
+    assert!(searched > 0, "no step ran long enough to search");
 }
 
 /// A rebuild at a new geometry reuses the symbolic factorisation (the pattern depends on the

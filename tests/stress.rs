@@ -99,6 +99,8 @@ fn the_classifier_flags_non_finite_results() {
         termination: Termination::Converged,
         preconditioner_seconds: 0.0,
         preconditioner_rebuilds: 0,
+        escapes: 0,
+        lowest_curvature: None,
     };
     assert_eq!(classify(&report, &[0.0, 1.0, 2.0]).0, Outcome::Converged);
     assert_eq!(

@@ -69,6 +69,8 @@ pub fn frame(
             col_f("preconditioner_s", &|r| r.preconditioner_s),
             col_f("bridges_alive", &|r| r.bridges_alive),
             col_u("resolves", &|r| r.resolves as u64),
+            col_u("escapes", &|r| r.escapes as u64),
+            col_f("lowest_curvature", &|r| r.lowest_curvature),
             Column::new(
                 "phase".into(),
                 morphology

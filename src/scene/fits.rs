@@ -150,6 +150,8 @@ mod tests {
             preconditioner_s: 0.0,
             bridges_alive: 0.0,
             resolves: 0,
+            escapes: 0,
+            lowest_curvature: f64::NAN,
         }
     }
 

@@ -411,6 +411,11 @@ pub struct SolverSpec {
     /// softens the tube (halved, then dropped, where it would make P indefinite).
     #[serde(default)]
     pub preconditioner_stress: f64,
+    /// With the shell preconditioner: at each rebuild during a long minimisation, the lowest
+    /// mode of P^-1 H by Lanczos, followed downhill if its curvature is negative (the escape
+    /// from the unstable state at a bifurcation); absent: never.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub escape: Option<crate::shell::escape::EscapeOptions>,
 }
 
 fn default_refresh_after() -> u64 {
@@ -429,6 +434,7 @@ impl Default for SolverSpec {
             predictor: crate::shell::loading::Predictor::Affine,
             refresh_preconditioner_after: default_refresh_after(),
             preconditioner_stress: 0.0,
+            escape: None,
         }
     }
 }
@@ -956,6 +962,18 @@ impl Scene {
                 "a share of the initial-stress stiffness between 0 (none) and 1 (all of it)",
             );
         }
+        if let Some(escape) = &self.solver.escape {
+            if let Err((field, value, fix)) = escape.check() {
+                return bad(&format!("solver.escape.{field}"), value, fix);
+            }
+            if self.solver.preconditioner != PreconditionerKind::Shell {
+                return bad(
+                    "solver.escape",
+                    "set".into(),
+                    "the escape runs at the rebuilds of the shell preconditioner: set solver.preconditioner = \"shell\" or drop solver.escape",
+                );
+            }
+        }
         if self.solver.max_iterations == 0 {
             return bad(
                 "solver.max_iterations",
@@ -1111,6 +1129,7 @@ impl Scene {
             preconditioner: self.solver.preconditioner,
             refresh_preconditioner_after: self.solver.refresh_preconditioner_after,
             preconditioner_stress: self.solver.preconditioner_stress,
+            escape: self.solver.escape.clone(),
             ..RelaxOptions::default()
         }
     }

@@ -118,6 +118,10 @@ pub struct StepRecord {
     pub bridges_alive: f64,
     /// Re-solves of this state after bridges broke.
     pub resolves: usize,
+    /// Steps along a mode of negative curvature in its minimisation ([`RelaxOptions::escape`]).
+    pub escapes: usize,
+    /// The lowest value of P^-1 H those searches met (NaN if none ran; negative: unstable).
+    pub lowest_curvature: f64,
 }
 
 /// Re-solves allowed for one equilibrium whose term state keeps changing (bridges breaking
@@ -156,6 +160,11 @@ pub fn solve_with_updates(
             evaluations: report.evaluations + next.evaluations,
             preconditioner_seconds: report.preconditioner_seconds + next.preconditioner_seconds,
             preconditioner_rebuilds: report.preconditioner_rebuilds + next.preconditioner_rebuilds,
+            escapes: report.escapes + next.escapes,
+            lowest_curvature: match (report.lowest_curvature, next.lowest_curvature) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            },
             ..next
         };
     }
@@ -321,6 +330,8 @@ pub fn step_load(
         preconditioner_s: 0.0,
         bridges_alive: state.bridges_alive(),
         resolves: 0,
+        escapes: 0,
+        lowest_curvature: f64::NAN,
     };
     observe(&first, &dofs);
     records.push(first);
@@ -421,6 +432,8 @@ pub fn step_load(
                 preconditioner_s: report.preconditioner_seconds,
                 bridges_alive: state.bridges_alive(),
                 resolves,
+                escapes: report.escapes,
+                lowest_curvature: report.lowest_curvature.unwrap_or(f64::NAN),
             };
             observe(&record, &trial);
             records.push(record);

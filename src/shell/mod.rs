@@ -11,6 +11,7 @@
 pub mod bridge;
 pub mod bspline;
 pub mod contact;
+pub mod escape;
 pub mod loading;
 pub mod loads;
 pub mod plbfgs;

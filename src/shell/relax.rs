@@ -17,6 +17,7 @@ use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 
+use super::escape::{escape, EscapeOptions};
 use super::plbfgs::{PreconLbfgs, Precondition};
 use super::wall::{compute_wall_energy_gradient_into, ShellError, Wall};
 use crate::material::ShiftGuess;
@@ -106,6 +107,10 @@ pub struct RelaxOptions {
     /// in P ([`super::precond::ShellPreconditioner::with_stress`]).
     #[serde(default)]
     pub preconditioner_stress: f64,
+    /// With a preconditioner: at each rebuild during a long minimisation, look for a mode of
+    /// negative curvature and follow it downhill ([`super::escape`]); `None` never looks.
+    #[serde(default)]
+    pub escape: Option<EscapeOptions>,
 }
 
 fn default_refresh() -> u64 {
@@ -124,6 +129,7 @@ impl Default for RelaxOptions {
             preconditioner: PreconditionerKind::None,
             refresh_preconditioner_after: default_refresh(),
             preconditioner_stress: 0.0,
+            escape: None,
         }
     }
 }
@@ -158,6 +164,10 @@ pub struct RelaxReport {
     pub preconditioner_seconds: f64,
     /// Times the preconditioner was rebuilt during this minimisation.
     pub preconditioner_rebuilds: usize,
+    /// Steps taken along a mode of negative curvature ([`RelaxOptions::escape`]).
+    pub escapes: usize,
+    /// The lowest value of P^-1 H met by those searches (negative: unstable), if any ran.
+    pub lowest_curvature: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -347,6 +357,9 @@ pub fn minimize<O: Objective>(
     };
     let mut preconditioner_seconds = pc_start.elapsed().as_secs_f64();
     let mut rebuilds = 0;
+    let mut searches = 0;
+    let mut escapes = 0;
+    let mut lowest_curvature = None;
     let cell = RefCell::new(AdapterState {
         objective,
         cache: None,
@@ -463,6 +476,35 @@ pub fn minimize<O: Objective>(
             preconditioner_seconds += pc_start.elapsed().as_secs_f64();
             rebuilds += 1;
             last_stop = None;
+            drop(st);
+            if let (Some(esc), Some(pc)) = (&options.escape, &precond) {
+                if searches < esc.max_searches {
+                    searches += 1;
+                    let (e0, g0) = problem(1.0)
+                        .evaluate(dofs)
+                        .map_err(|e| RelaxError::Model(Box::new(e)))?;
+                    let mut st = cell.borrow_mut();
+                    let AdapterState {
+                        objective,
+                        evaluations,
+                        cache,
+                        ..
+                    } = &mut *st;
+                    let found = escape(&mut **objective, dofs, e0, &g0, fixed, pc.as_ref(), esc);
+                    *evaluations += found.evaluations;
+                    if found.lowest.is_finite() {
+                        lowest_curvature = Some(
+                            lowest_curvature.map_or(found.lowest, |c: f64| c.min(found.lowest)),
+                        );
+                    }
+                    if let Some(step) = found.step {
+                        dofs.copy_from_slice(&step.x);
+                        escapes += 1;
+                    }
+                    // The objective's warm start has moved: evaluate afresh.
+                    *cache = None;
+                }
+            }
             continue;
         }
         last_stop = match state.get_termination_reason() {
@@ -486,6 +528,8 @@ pub fn minimize<O: Objective>(
         termination,
         preconditioner_seconds,
         preconditioner_rebuilds: rebuilds,
+        escapes,
+        lowest_curvature,
     })
 }
 

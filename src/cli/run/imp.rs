@@ -143,7 +143,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             let width = 30;
             let done = r.target_step * width / targets.max(1);
             bar.line(&format!(
-                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} phase {} ripple {:.3} A {} it {:.1} s{}",
+                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} phase {} ripple {:.3} A {} it {} ev{} {:.1} s{}",
                 "#".repeat(done),
                 ".".repeat(width - done),
                 r.target_step,
@@ -155,6 +155,14 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 morphology.phase.roman(),
                 morphology.max_ripple_a(),
                 r.iterations,
+                r.evaluations,
+                if r.escapes > 0 {
+                    format!(" (escaped along {} unstable mode(s), lowest curvature {:.3e})", r.escapes, r.lowest_curvature)
+                } else if r.lowest_curvature.is_finite() {
+                    format!(" (lowest curvature {:.3e}, stable)", r.lowest_curvature)
+                } else {
+                    String::new()
+                },
                 bar.started.elapsed().as_secs_f64(),
                 if r.converged { "" } else { " NOT CONVERGED" }
             ));
