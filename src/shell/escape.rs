@@ -601,22 +601,8 @@ mod tests {
     /// gives it back.
     #[test]
     fn on_a_compressed_wall_the_value_is_the_lowest_eigenvalue() {
-        use crate::lattice::{Chirality, ReferenceLattice};
-        use crate::material::EnergyDensity;
-        use crate::potential::{default_rebo_path, Cutoff, Rebo};
         use crate::shell::relax::WallObjective;
-        use crate::shell::wall::{AxialEnds, Wall, WallMesh};
-        let rebo = Rebo::load(&default_rebo_path().unwrap(), Cutoff::MtbG2).unwrap();
-        let ed = EnergyDensity::new(rebo, ReferenceLattice::new(1.4204, Chirality::new(5, 5)));
-        let mesh = WallMesh {
-            columns: 6,
-            axial_spans: 1,
-            ends: AxialEnds::Periodic,
-            length_a: 2.5,
-            quadrature: [2, 1],
-            grading: None,
-        };
-        let wall = Wall::new(ed, mesh).unwrap();
+        let wall = crate::shell::relax::tests::small_wall();
         let mut x = wall.cylinder(3.4, 0.97);
         // A small non-symmetric perturbation, so that no eigenvalue is degenerate by symmetry.
         for (k, v) in x.iter_mut().enumerate() {

@@ -534,14 +534,15 @@ pub fn minimize<O: Objective>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::lattice::{Chirality, ReferenceLattice};
     use crate::material::EnergyDensity;
     use crate::potential::{default_rebo_path, Cutoff, Rebo};
     use crate::shell::wall::{AxialEnds, WallMesh};
 
-    fn small_wall() -> Wall {
+    /// A (5,5) cell: 6 columns, one periodic axial span of 2.5 A.
+    pub(crate) fn small_wall() -> Wall {
         let rebo = Rebo::load(&default_rebo_path().unwrap(), Cutoff::MtbG2).unwrap();
         let ed = EnergyDensity::new(rebo, ReferenceLattice::new(1.4204, Chirality::new(5, 5)));
         let mesh = WallMesh {
