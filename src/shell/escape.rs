@@ -52,6 +52,13 @@ pub struct EscapeOptions {
     /// at the probe's scale is large and negative, but the energy rises one step along it).
     #[serde(default = "default_modes_tried")]
     pub modes_tried: usize,
+    /// Also search at every converged equilibrium (a stability check; a saddle is left along
+    /// its unstable mode and the minimisation goes on), not only at the rebuilds of a long
+    /// minimisation. The first load step that escapes at convergence then marks the
+    /// critical load, whatever the imperfection (searches at rebuilds count against
+    /// `max_searches` too).
+    #[serde(default)]
+    pub at_convergence: bool,
 }
 
 fn default_lanczos_steps() -> usize {
@@ -86,6 +93,7 @@ impl Default for EscapeOptions {
             max_step_a: default_max_step_a(),
             max_searches: default_max_searches(),
             modes_tried: default_modes_tried(),
+            at_convergence: false,
         }
     }
 }
@@ -709,5 +717,65 @@ mod tests {
         };
         let found = escape(&mut obj, &x, e0, &g, None, &Diagonal(vec![1.0; 3]), &one);
         assert!(found.step.is_none());
+    }
+
+    /// Through [`crate::shell::relax::minimize`]: started exactly on the saddle (zero
+    /// gradient) L-BFGS stops there at once; with the stability check at convergence it
+    /// leaves along the unstable mode and ends in a well, and the report says so.
+    #[test]
+    fn a_minimisation_started_on_a_saddle_ends_in_a_well_with_the_check() {
+        use crate::shell::relax::{minimize, PreconditionerKind, RelaxOptions, Termination};
+        struct Saddle(Quartic);
+        impl Objective for Saddle {
+            type Error = std::convert::Infallible;
+            fn dof_count(&self) -> usize {
+                self.0.dof_count()
+            }
+            fn energy_gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, Self::Error> {
+                self.0.energy_gradient(x, g)
+            }
+            fn preconditioner(
+                &mut self,
+                _x: &[f64],
+                _fixed: Option<&[bool]>,
+                _stress: f64,
+            ) -> Option<Result<std::sync::Arc<dyn Precondition>, String>> {
+                Some(Ok(std::sync::Arc::new(Diagonal(vec![1.0, 2.0, 3.0]))))
+            }
+        }
+        let run = |check: bool| {
+            let mut obj = Saddle(Quartic {
+                k: vec![-1.0, 2.0, 3.0],
+                c: 1.0,
+            });
+            let mut x = vec![0.0, 0.3, -0.2];
+            // The x1, x2 parts relax; x0 sits on the saddle with zero force.
+            let options = RelaxOptions {
+                preconditioner: PreconditionerKind::Shell,
+                gradient_rms_tolerance_ev_per_a: 1e-9,
+                escape: Some(EscapeOptions {
+                    lanczos_steps: 3,
+                    probe_a: 1e-4,
+                    at_convergence: check,
+                    ..EscapeOptions::default()
+                }),
+                ..RelaxOptions::default()
+            };
+            let report = minimize(&mut obj, &mut x, None, &options).unwrap();
+            (x, report)
+        };
+        let (x, report) = run(false);
+        assert_eq!(report.termination, Termination::Converged);
+        assert_eq!(x[0], 0.0);
+        assert_eq!(report.escapes, 0);
+        assert!(report.lowest_curvature.is_none());
+        let (x, report) = run(true);
+        assert_eq!(report.termination, Termination::Converged);
+        assert!((x[0].abs() - 1.0).abs() < 1e-6, "{x:?}");
+        assert!((report.energy_ev + 0.25).abs() < 1e-9, "{report:?}");
+        assert_eq!(report.escapes, 1);
+        // The second search, at the well: stable, theta = min(2 / 1, 2 / 2, 3 / 3) = 1.
+        let theta = report.lowest_curvature.unwrap();
+        assert!((theta - 1.0).abs() < 1e-6, "{theta}");
     }
 }

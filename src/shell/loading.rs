@@ -120,7 +120,8 @@ pub struct StepRecord {
     pub resolves: usize,
     /// Steps along a mode of negative curvature in its minimisation ([`RelaxOptions::escape`]).
     pub escapes: usize,
-    /// The lowest value of P^-1 H those searches met (NaN if none ran; negative: unstable).
+    /// The lowest value of P^-1 H of the last such search (NaN if none ran; negative:
+    /// unstable; with `escape.at_convergence` that of this equilibrium).
     pub lowest_curvature: f64,
 }
 
@@ -161,10 +162,7 @@ pub fn solve_with_updates(
             preconditioner_seconds: report.preconditioner_seconds + next.preconditioner_seconds,
             preconditioner_rebuilds: report.preconditioner_rebuilds + next.preconditioner_rebuilds,
             escapes: report.escapes + next.escapes,
-            lowest_curvature: match (report.lowest_curvature, next.lowest_curvature) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
-            },
+            lowest_curvature: next.lowest_curvature.or(report.lowest_curvature),
             ..next
         };
     }

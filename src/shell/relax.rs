@@ -166,7 +166,8 @@ pub struct RelaxReport {
     pub preconditioner_rebuilds: usize,
     /// Steps taken along a mode of negative curvature ([`RelaxOptions::escape`]).
     pub escapes: usize,
-    /// The lowest value of P^-1 H met by those searches (negative: unstable), if any ran.
+    /// The lowest value of P^-1 H found by the last search, if any ran (negative: unstable;
+    /// with [`EscapeOptions::at_convergence`] the returned equilibrium's).
     pub lowest_curvature: Option<f64>,
 }
 
@@ -313,6 +314,35 @@ pub fn relax_wall(
     report
 }
 
+/// One search for an unstable mode at `dofs` ([`super::escape::escape`]), its evaluations
+/// counted with the minimisation's; the objective's warm start moves, so the cache is dropped.
+fn search<O: Objective>(
+    cell: &RefCell<AdapterState<'_, O>>,
+    dofs: &[f64],
+    fixed: Option<&[bool]>,
+    precond: &dyn Precondition,
+    options: &EscapeOptions,
+) -> Result<super::escape::Escape, RelaxError> {
+    let (e0, g0) = Problem {
+        sigma: 1.0,
+        fixed,
+        state: cell,
+    }
+    .evaluate(dofs)
+    .map_err(|e| RelaxError::Model(Box::new(e)))?;
+    let mut st = cell.borrow_mut();
+    let AdapterState {
+        objective,
+        evaluations,
+        cache,
+        ..
+    } = &mut *st;
+    let found = escape(&mut **objective, dofs, e0, &g0, fixed, precond, options);
+    *evaluations += found.evaluations;
+    *cache = None;
+    Ok(found)
+}
+
 /// Minimise `objective` over `dofs` (updated in place), keeping the DOFs with
 /// `fixed[i] == true` at their values.
 ///
@@ -385,6 +415,21 @@ pub fn minimize<O: Objective>(
         }
         let gradient_norm = norm(&g);
         let stop = if gradient_norm < tol {
+            // A stability check of the equilibrium ([`EscapeOptions::at_convergence`]): a
+            // saddle is left along its unstable mode and the minimisation goes on.
+            if let (Some(esc), Some(pc)) = (&options.escape, &precond) {
+                if esc.at_convergence && searches < esc.max_searches {
+                    searches += 1;
+                    let found = search(&cell, dofs, fixed, pc.as_ref(), esc)?;
+                    lowest_curvature = found.lowest.is_finite().then_some(found.lowest);
+                    if let Some(step) = found.step {
+                        dofs.copy_from_slice(&step.x);
+                        escapes += 1;
+                        last_stop = None;
+                        continue;
+                    }
+                }
+            }
             Some(Termination::Converged)
         } else if iterations >= options.max_iterations {
             Some(Termination::MaxIterations)
@@ -480,29 +525,12 @@ pub fn minimize<O: Objective>(
             if let (Some(esc), Some(pc)) = (&options.escape, &precond) {
                 if searches < esc.max_searches {
                     searches += 1;
-                    let (e0, g0) = problem(1.0)
-                        .evaluate(dofs)
-                        .map_err(|e| RelaxError::Model(Box::new(e)))?;
-                    let mut st = cell.borrow_mut();
-                    let AdapterState {
-                        objective,
-                        evaluations,
-                        cache,
-                        ..
-                    } = &mut *st;
-                    let found = escape(&mut **objective, dofs, e0, &g0, fixed, pc.as_ref(), esc);
-                    *evaluations += found.evaluations;
-                    if found.lowest.is_finite() {
-                        lowest_curvature = Some(
-                            lowest_curvature.map_or(found.lowest, |c: f64| c.min(found.lowest)),
-                        );
-                    }
+                    let found = search(&cell, dofs, fixed, pc.as_ref(), esc)?;
+                    lowest_curvature = found.lowest.is_finite().then_some(found.lowest);
                     if let Some(step) = found.step {
                         dofs.copy_from_slice(&step.x);
                         escapes += 1;
                     }
-                    // The objective's warm start has moved: evaluate afresh.
-                    *cache = None;
                 }
             }
             continue;
