@@ -127,3 +127,48 @@ fn rebo_file_is_read_strictly() {
     let e = ReboFile::parse(&bad_number, &path).unwrap_err().to_string();
     assert!(e.contains("0.28x6950000") && e.contains("gC1"), "{e}");
 }
+
+/// A known limitation of the local exponential map (src/lattice/ecb.rs), characterised so
+/// that the README's statement of it is guarded: the chord formula is exact on cylinders but
+/// depends on the principal frame where the two principal curvatures are equal (an
+/// umbilic), and that frame turns by 45 degrees under an arbitrarily small change of K
+/// there. So W(C, K) jumps across umbilic states of doubly curved points (a dome bulging
+/// out of a wall), while it is smooth near cylinders. A fix of the map makes this test fail:
+/// replace it by a continuity test then.
+#[test]
+fn w_jumps_across_umbilic_curvatures_but_not_near_cylinders() {
+    use cntqc::lattice::ReferenceLattice;
+    use cntqc::material::EnergyDensity;
+    use cntqc::math::{Sym2, Vec2};
+    let ed = EnergyDensity::new(
+        rebo(Cutoff::MtbG2),
+        ReferenceLattice::new(1.4204, Chirality::new(10, 10)),
+    );
+    let w = |k: [f64; 3]| {
+        let mut eta = Vec2::new(0.0, 0.0);
+        ed.evaluate(
+            Sym2::new(1.0, 1.0, 0.0),
+            Sym2::new(k[0], k[1], k[2]),
+            &mut eta,
+        )
+        .unwrap()
+        .w
+    };
+    // Two states 1.4e-7 1/A apart: the deviatoric part of K along the lattice axes or at 45
+    // degrees to them.
+    let e = 1e-7;
+    for (k, low) in [(-0.4, 5e-4), (-0.2, 1e-5), (0.2, 1e-5)] {
+        let jump = (w([k + e, k - e, 0.0]) - w([k, k, e])).abs();
+        println!(
+            "umbilic K = {k} 1/A: W jumps by {jump:.3e} eV/A^2 (of {:.4} eV/A^2)",
+            w([k, k, 0.0])
+        );
+        assert!(jump > low, "{jump}");
+    }
+    // Near a cylinder (k_2 = 0) the same change moves W by what its gradient predicts.
+    for k in [-0.4, -0.2, 0.2] {
+        let change = (w([k + e, -e, 0.0]) - w([k, 0.0, e])).abs();
+        println!("cylinder K = {k} 1/A: W changes by {change:.3e} eV/A^2");
+        assert!(change < 1e-6, "{change}");
+    }
+}
