@@ -128,15 +128,14 @@ fn rebo_file_is_read_strictly() {
     assert!(e.contains("0.28x6950000") && e.contains("gC1"), "{e}");
 }
 
-/// A known limitation of the local exponential map (src/lattice/ecb.rs), characterised so
-/// that the README's statement of it is guarded: the chord formula is exact on cylinders but
-/// depends on the principal frame where the two principal curvatures are equal (an
-/// umbilic), and that frame turns by 45 degrees under an arbitrarily small change of K
-/// there. So W(C, K) jumps across umbilic states of doubly curved points (a dome bulging
-/// out of a wall), while it is smooth near cylinders. A fix of the map makes this test fail:
-/// replace it by a continuity test then.
+/// W(C, K) is continuous across umbilic curvatures (equal principal curvatures, where the
+/// principal frame of the exponential map turns by 45 degrees under an arbitrarily small
+/// change of K; src/lattice/ecb.rs blends it there with the frame-free normal-curvature
+/// chord). Before that blend W jumped there: by 6.7e-4 eV/A^2 at K = (-0.4, -0.4) 1/A and
+/// 1.4e-5 at (+-0.2, +-0.2), between two states 1.4e-7 1/A apart, and its second difference
+/// along K_xy grew like 1/h^2 (17, 1.3e3, 1.3e5 eV A^2 at h = 1e-2, 1e-3, 1e-4).
 #[test]
-fn w_jumps_across_umbilic_curvatures_but_not_near_cylinders() {
+fn w_is_continuous_across_umbilic_curvatures() {
     use cntqc::lattice::ReferenceLattice;
     use cntqc::material::EnergyDensity;
     use cntqc::math::{Sym2, Vec2};
@@ -144,30 +143,35 @@ fn w_jumps_across_umbilic_curvatures_but_not_near_cylinders() {
         rebo(Cutoff::MtbG2),
         ReferenceLattice::new(1.4204, Chirality::new(10, 10)),
     );
-    let w = |k: [f64; 3]| {
+    let w = |c: [f64; 3], k: [f64; 3]| {
         let mut eta = Vec2::new(0.0, 0.0);
         ed.evaluate(
-            Sym2::new(1.0, 1.0, 0.0),
+            Sym2::new(c[0], c[1], c[2]),
             Sym2::new(k[0], k[1], k[2]),
             &mut eta,
         )
         .unwrap()
         .w
     };
+    let unit = [1.0, 1.0, 0.0];
     // Two states 1.4e-7 1/A apart: the deviatoric part of K along the lattice axes or at 45
     // degrees to them.
     let e = 1e-7;
-    for (k, low) in [(-0.4, 5e-4), (-0.2, 1e-5), (0.2, 1e-5)] {
-        let jump = (w([k + e, k - e, 0.0]) - w([k, k, e])).abs();
-        println!(
-            "umbilic K = {k} 1/A: W jumps by {jump:.3e} eV/A^2 (of {:.4} eV/A^2)",
-            w([k, k, 0.0])
-        );
-        assert!(jump > low, "{jump}");
+    for k in [-0.4, -0.2, 0.2] {
+        let jump = (w(unit, [k + e, k - e, 0.0]) - w(unit, [k, k, e])).abs();
+        println!("umbilic K = {k} 1/A: W changes by {jump:.3e} eV/A^2");
+        assert!(jump < 1e-6, "{jump}");
+        // The second difference along K_xy converges instead of growing like 1/h^2.
+        let d2 = |h: f64| {
+            (w(unit, [k, k, h]) + w(unit, [k, k, -h]) - 2.0 * w(unit, [k, k, 0.0])) / (h * h)
+        };
+        let (a, b) = (d2(1e-3), d2(1e-4));
+        println!("  d2W/dK_xy^2: {a:.5} (h 1e-3), {b:.5} (1e-4) eV A^2");
+        assert!((a - b).abs() < 1e-2 * b.abs().max(1.0), "{a} vs {b}");
     }
     // Near a cylinder (k_2 = 0) the same change moves W by what its gradient predicts.
     for k in [-0.4, -0.2, 0.2] {
-        let change = (w([k + e, -e, 0.0]) - w([k, 0.0, e])).abs();
+        let change = (w(unit, [k + e, -e, 0.0]) - w(unit, [k, 0.0, e])).abs();
         println!("cylinder K = {k} 1/A: W changes by {change:.3e} eV/A^2");
         assert!(change < 1e-6, "{change}");
     }

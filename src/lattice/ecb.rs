@@ -13,9 +13,23 @@
 //!
 //! Computation: C = U^T U (Cholesky, U upper triangular), so l = U L are the components of
 //! F L in an orthonormal tangent basis, and K~ = U^-T K U^-1 is symmetric; its orthonormal
-//! eigenvectors w_a give p_a = w_a . l. At an umbilic (k_1 = k_2) any orthonormal pair
-//! serves and the pair of the Cholesky frame is used: that branch avoids the singular
-//! eigenvector derivatives.
+//! eigenvectors w_a give p_a = w_a . l.
+//!
+//! Near umbilics. The principal chord depends on the frame where k_1 = k_2 (at a sphere it
+//! is not the great-circle chord), and that frame turns by 45 degrees under an arbitrarily
+//! small change of K there, so on its own it makes W jump across umbilic states of doubly
+//! curved points. Where the curvatures have the same sign and are close, the chord is
+//! therefore blended with the frame-free chord of the circle with the normal curvature along
+//! the bond, k_n = l . K~ l / |l|^2 (tangential sin(k_n s)/k_n along l, normal
+//! (1 - cos k_n s)/k_n, s = |l|), which is the exact great-circle chord on a sphere:
+//!   a = phi a_principal + (1 - phi) a_normal,  phi = 1 - (1 - y)^3 for y < 1, else 1,
+//!   y = ((k_1 - k_2) / (k_1 + k_2))^2 / UMBILIC_BAND^2.
+//! Both agree to first order in K, so the blend only changes higher-order terms; phi = 1
+//! (the principal chord, bit for bit) wherever |k_1 - k_2| >= UMBILIC_BAND |k_1 + k_2|, which
+//! holds on every cylinder (k_2 = 0) and every saddle; phi ~ 3 y near an umbilic keeps the
+//! frame's discontinuity out of W and its first derivatives. At an exact umbilic
+//! (|k_1 - k_2| / 2 < UMBILIC_TOL) the Cholesky frame is used, which avoids the singular
+//! eigenvector derivatives; there phi = 0 (1 on the flat state K = 0, where the two agree).
 
 use num_dual::DualNum;
 
@@ -23,6 +37,9 @@ use crate::math::{GVec3, Vec2};
 
 /// Below this |k_1 - k_2| / 2 (1/A) a state is treated as umbilic.
 pub const UMBILIC_TOL: f64 = 1e-9;
+/// Relative width |k_1 - k_2| / |k_1 + k_2| below which the principal chord is blended with
+/// the normal-curvature chord (module documentation); cylinders have 1.
+pub const UMBILIC_BAND: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum MetricError {
@@ -39,6 +56,8 @@ pub struct LocalFrame<S> {
     pub k: [S; 2],
     /// Orthonormal principal directions in the Cholesky frame.
     w: [[S; 2]; 2],
+    /// Weight of the principal chord (1 away from umbilics).
+    phi: S,
 }
 
 impl<S: DualNum<f64> + Copy> LocalFrame<S> {
@@ -71,8 +90,10 @@ impl<S: DualNum<f64> + Copy> LocalFrame<S> {
         let h = (a + c2) * 0.5;
         let half = (a - c2) * 0.5;
         let disc = half * half + b * b;
-        let (k, w) = if disc.re().sqrt() < UMBILIC_TOL {
-            ([h, h], [[S::one(), S::zero()], [S::zero(), S::one()]])
+        let (k, w, phi) = if disc.re().sqrt() < UMBILIC_TOL {
+            // The flat state (h = 0 too) keeps the principal chord: both agree there.
+            let phi = if h.re() == 0.0 { S::one() } else { S::zero() };
+            ([h, h], [[S::one(), S::zero()], [S::zero(), S::one()]], phi)
         } else {
             let d = disc.sqrt();
             // Eigenvector of k_1 = h + d, from the better-conditioned of the two rows.
@@ -83,12 +104,21 @@ impl<S: DualNum<f64> + Copy> LocalFrame<S> {
             };
             let n = (x * x + y * y).sqrt();
             let (x, y) = (x / n, y / n);
-            ([h + d, h - d], [[x, y], [-y, x]])
+            // y = (d / h)^2 / band^2: at or above 1 (and for h = 0) the principal chord alone.
+            let band = h * h * (UMBILIC_BAND * UMBILIC_BAND);
+            let phi = if disc.re() >= band.re() {
+                S::one()
+            } else {
+                let rest = -(disc / band) + 1.0;
+                -(rest * rest * rest) + 1.0
+            };
+            ([h + d, h - d], [[x, y], [-y, x]], phi)
         };
         Ok(Self {
             u: [u11, u12, u22],
             k,
             w,
+            phi,
         })
     }
 
@@ -102,7 +132,23 @@ impl<S: DualNum<f64> + Copy> LocalFrame<S> {
         let q = self.w[1][0] * l1 + self.w[1][1] * l2;
         let (t1, n1) = arc(self.k[0], p);
         let (t2, n2) = arc(self.k[1], q);
-        GVec3::new(t1, t2, n1 + n2)
+        let principal = GVec3::new(t1, t2, n1 + n2);
+        if self.phi.re() >= 1.0 {
+            return principal;
+        }
+        // The chord of the circle of normal curvature k_n along l, in the same frame.
+        let s2 = p * p + q * q;
+        let s = s2.sqrt();
+        let kn = (self.k[0] * p * p + self.k[1] * q * q) / s2;
+        let (t, n) = arc(kn, s);
+        let along = t / s;
+        let normal = GVec3::new(along * p, along * q, n);
+        let keep = -self.phi + 1.0;
+        GVec3::new(
+            principal.x * self.phi + normal.x * keep,
+            principal.y * self.phi + normal.y * keep,
+            principal.z * self.phi + normal.z * keep,
+        )
     }
 }
 
