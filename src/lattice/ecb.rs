@@ -226,6 +226,43 @@ mod tests {
     }
 
     #[test]
+    fn sphere_chords_are_the_great_circle_chords_in_every_direction() {
+        // At an umbilic the chord is the frame-free one: on a sphere of radius R a bond of
+        // length s in any direction has chord 2 R sin(s / 2R) and rise R (1 - cos(s / R)).
+        let r = 4.0;
+        for metric in [[1.0, 1.0, 0.0], [1.21, 1.21, 0.0]] {
+            // K = C / R: the shape operator C^-1 K is I / R.
+            let k = [metric[0] / r, metric[1] / r, 0.0];
+            let f = frame(metric, k);
+            for angle in [0.0f64, 0.3, 0.785, 1.2, 2.0] {
+                let l = Vec2::new(1.42 * angle.cos(), 1.42 * angle.sin());
+                let s = 1.42 * metric[0].sqrt();
+                let a = f.map(l, [0.0; 2]).re();
+                assert!((a.norm() - 2.0 * r * (s / (2.0 * r)).sin()).abs() < 1e-13);
+                assert!((a.z - r * (1.0 - (s / r).cos())).abs() < 1e-13);
+            }
+        }
+    }
+
+    #[test]
+    fn the_blend_is_continuous_at_its_band_edge() {
+        // k_1 = 1/R, k_2 = k_1 (1 - b) / (1 + b) puts |k_1 - k_2| / |k_1 + k_2| at b.
+        let k1 = 0.3;
+        let chord = |b: f64| {
+            let k2 = k1 * (1.0 - b) / (1.0 + b);
+            frame([1.0, 1.0, 0.0], [k1, k2, 0.0])
+                .map(Vec2::new(1.0, 0.9), [0.0; 2])
+                .re()
+                .norm()
+        };
+        // C1 at the edge: equal increments across it and beside it.
+        let (e, d) = (UMBILIC_BAND, 1e-7);
+        let across = chord(e + d) - chord(e - d);
+        let beside = chord(e + 3.0 * d) - chord(e + d);
+        assert!((across - beside).abs() < 1e-13, "{across} vs {beside}");
+    }
+
+    #[test]
     fn arc_is_continuous_across_the_series_threshold() {
         for x in [0.0999999999, 0.1, 0.1000000001, 0.05, 0.3, -0.1, 1e-9] {
             let (k, s) = (x / 1.3, 1.3);
