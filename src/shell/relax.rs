@@ -314,33 +314,57 @@ pub fn relax_wall(
     report
 }
 
-/// One search for an unstable mode at `dofs` ([`super::escape::escape`]), its evaluations
-/// counted with the minimisation's; the objective's warm start moves, so the cache is dropped.
-fn search<O: Objective>(
-    cell: &RefCell<AdapterState<'_, O>>,
-    dofs: &[f64],
-    fixed: Option<&[bool]>,
-    precond: &dyn Precondition,
-    options: &EscapeOptions,
-) -> Result<super::escape::Escape, RelaxError> {
-    let (e0, g0) = Problem {
-        sigma: 1.0,
-        fixed,
-        state: cell,
+/// The unstable-mode searches of one minimisation ([`RelaxOptions::escape`]).
+#[derive(Default)]
+struct Searches {
+    done: usize,
+    escapes: usize,
+    lowest: Option<f64>,
+}
+
+impl Searches {
+    /// One search at `dofs` ([`super::escape::escape`]) if the budget allows, its evaluations
+    /// counted with the minimisation's (the objective's warm start moves, so the cache is
+    /// dropped); `dofs` moves along the mode if one lowered the energy, and then `true`.
+    fn run<O: Objective>(
+        &mut self,
+        cell: &RefCell<AdapterState<'_, O>>,
+        dofs: &mut [f64],
+        fixed: Option<&[bool]>,
+        precond: &dyn Precondition,
+        options: &EscapeOptions,
+    ) -> Result<bool, RelaxError> {
+        if self.done >= options.max_searches {
+            return Ok(false);
+        }
+        self.done += 1;
+        let (e0, g0) = Problem {
+            sigma: 1.0,
+            fixed,
+            state: cell,
+        }
+        .evaluate(dofs)
+        .map_err(|e| RelaxError::Model(Box::new(e)))?;
+        let mut st = cell.borrow_mut();
+        let AdapterState {
+            objective,
+            evaluations,
+            cache,
+            ..
+        } = &mut *st;
+        let found = escape(&mut **objective, dofs, e0, &g0, fixed, precond, options);
+        *evaluations += found.evaluations;
+        *cache = None;
+        self.lowest = found.lowest.is_finite().then_some(found.lowest);
+        Ok(match found.step {
+            Some(step) => {
+                dofs.copy_from_slice(&step.x);
+                self.escapes += 1;
+                true
+            }
+            None => false,
+        })
     }
-    .evaluate(dofs)
-    .map_err(|e| RelaxError::Model(Box::new(e)))?;
-    let mut st = cell.borrow_mut();
-    let AdapterState {
-        objective,
-        evaluations,
-        cache,
-        ..
-    } = &mut *st;
-    let found = escape(&mut **objective, dofs, e0, &g0, fixed, precond, options);
-    *evaluations += found.evaluations;
-    *cache = None;
-    Ok(found)
 }
 
 /// Minimise `objective` over `dofs` (updated in place), keeping the DOFs with
@@ -387,9 +411,7 @@ pub fn minimize<O: Objective>(
     };
     let mut preconditioner_seconds = pc_start.elapsed().as_secs_f64();
     let mut rebuilds = 0;
-    let mut searches = 0;
-    let mut escapes = 0;
-    let mut lowest_curvature = None;
+    let mut searches = Searches::default();
     let cell = RefCell::new(AdapterState {
         objective,
         cache: None,
@@ -418,16 +440,9 @@ pub fn minimize<O: Objective>(
             // A stability check of the equilibrium ([`EscapeOptions::at_convergence`]): a
             // saddle is left along its unstable mode and the minimisation goes on.
             if let (Some(esc), Some(pc)) = (&options.escape, &precond) {
-                if esc.at_convergence && searches < esc.max_searches {
-                    searches += 1;
-                    let found = search(&cell, dofs, fixed, pc.as_ref(), esc)?;
-                    lowest_curvature = found.lowest.is_finite().then_some(found.lowest);
-                    if let Some(step) = found.step {
-                        dofs.copy_from_slice(&step.x);
-                        escapes += 1;
-                        last_stop = None;
-                        continue;
-                    }
+                if esc.at_convergence && searches.run(&cell, dofs, fixed, pc.as_ref(), esc)? {
+                    last_stop = None;
+                    continue;
                 }
             }
             Some(Termination::Converged)
@@ -523,15 +538,7 @@ pub fn minimize<O: Objective>(
             last_stop = None;
             drop(st);
             if let (Some(esc), Some(pc)) = (&options.escape, &precond) {
-                if searches < esc.max_searches {
-                    searches += 1;
-                    let found = search(&cell, dofs, fixed, pc.as_ref(), esc)?;
-                    lowest_curvature = found.lowest.is_finite().then_some(found.lowest);
-                    if let Some(step) = found.step {
-                        dofs.copy_from_slice(&step.x);
-                        escapes += 1;
-                    }
-                }
+                searches.run(&cell, dofs, fixed, pc.as_ref(), esc)?;
             }
             continue;
         }
@@ -556,8 +563,8 @@ pub fn minimize<O: Objective>(
         termination,
         preconditioner_seconds,
         preconditioner_rebuilds: rebuilds,
-        escapes,
-        lowest_curvature,
+        escapes: searches.escapes,
+        lowest_curvature: searches.lowest,
     })
 }
 
