@@ -411,9 +411,9 @@ pub struct SolverSpec {
     /// softens the tube (halved, then dropped, where it would make P indefinite).
     #[serde(default)]
     pub preconditioner_stress: f64,
-    /// With the shell preconditioner: at each rebuild during a long minimisation, the lowest
-    /// mode of P^-1 H by Lanczos, followed downhill if its curvature is negative (the escape
-    /// from the unstable state at a bifurcation); absent: never.
+    /// With the shell preconditioner: at each rebuild during a long minimisation (and, with
+    /// `at_convergence`, at every converged equilibrium: a stability check), the lowest modes
+    /// of P^-1 H by Lanczos, followed downhill if their curvature is negative; absent: never.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub escape: Option<crate::shell::escape::EscapeOptions>,
 }

@@ -6,9 +6,12 @@
 //! negative curvature; the buckling mode then grows from the imperfection by a small factor
 //! per iteration, and the descent takes hundreds to thousands of iterations (the four-point
 //! bending scene's bifurcation step, 1,503 iterations). A direction of negative curvature,
-//! followed until the energy rises, skips that growth (Nocedal & Wright, Numerical
-//! Optimization, 2nd ed., section 4.3 and 7.1 on negative-curvature directions; the dimer and
-//! Lanczos methods of saddle searches use the same lowest mode).
+//! followed until the energy rises, is meant to skip that growth (Nocedal & Wright,
+//! Numerical Optimization, 2nd ed., section 4.3 and 7.1 on negative-curvature directions; the
+//! dimer and Lanczos methods of saddle searches use the same lowest mode). Measured, the
+//! searches at rebuilds do not shorten the DWCNT's post-buckling steps (README, "Unstable
+//! modes"); the search at every converged equilibrium (`at_convergence`) is a stability
+//! check that makes the critical load independent of the imperfection (tests/stability.rs).
 //!
 //! The eigenproblem is H v = theta P v with P the shell preconditioner, i.e. the spectrum of
 //! M H with M = P^-1 (projected on the complement of the rigid-body motions, as
@@ -21,7 +24,7 @@
 //! The Ritz pair of the tridiagonal (alpha, beta) with the lowest value gives theta_min and the
 //! mode v = sum_j y_j q_j. H q is the central difference of the gradient, two evaluations.
 
-use super::plbfgs::Precondition;
+use super::plbfgs::{dot, Precondition};
 use super::relax::Objective;
 
 /// When and how a minimisation looks for an unstable mode.
@@ -152,8 +155,6 @@ pub struct RitzPair {
     pub value: f64,
     /// The mode v (displacements; zero on fixed DOFs), scaled to a largest entry of 1.
     pub direction: Vec<f64>,
-    /// |beta_k y_k|: the norm of the Ritz residual in the M inner product.
-    pub residual: f64,
 }
 
 /// The lowest Ritz pairs at a point, lowest first, and what they cost.
@@ -162,10 +163,6 @@ pub struct LowModes {
     pub pairs: Vec<RitzPair>,
     /// Gradient evaluations spent.
     pub evaluations: usize,
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 fn max_abs(v: &[f64]) -> f64 {
@@ -335,7 +332,6 @@ pub fn lowest_modes<O: Objective>(
             RitzPair {
                 value: eig.eigenvalues[i],
                 direction,
-                residual: (beta * y[k - 1]).abs(),
             }
         })
         .collect();
@@ -347,8 +343,6 @@ pub fn lowest_modes<O: Objective>(
 pub struct ModeStep {
     pub x: Vec<f64>,
     pub energy: f64,
-    /// Largest DOF change of the step taken (A).
-    pub step_a: f64,
 }
 
 /// Follow `direction` (largest entry 1) from `x` (energy `e0`, gradient `g`) downhill: the
@@ -388,7 +382,6 @@ pub fn follow_mode<O: Objective>(
         best = Some(ModeStep {
             x: trial.clone(),
             energy: e,
-            step_a: step,
         });
         step *= 2.0;
     }

@@ -30,7 +30,7 @@ impl Precondition for super::precond::ShellPreconditioner {
 
 type St = IterState<Vec<f64>, Vec<f64>, (), (), (), f64>;
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 

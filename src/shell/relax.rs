@@ -107,7 +107,8 @@ pub struct RelaxOptions {
     /// in P ([`super::precond::ShellPreconditioner::with_stress`]).
     #[serde(default)]
     pub preconditioner_stress: f64,
-    /// With a preconditioner: at each rebuild during a long minimisation, look for a mode of
+    /// With a preconditioner: at each rebuild during a long minimisation (and, with
+    /// [`EscapeOptions::at_convergence`], at every converged equilibrium), look for a mode of
     /// negative curvature and follow it downhill ([`super::escape`]); `None` never looks.
     #[serde(default)]
     pub escape: Option<EscapeOptions>,
@@ -324,8 +325,10 @@ struct Searches {
 
 impl Searches {
     /// One search at `dofs` ([`super::escape::escape`]) if the budget allows, its evaluations
-    /// counted with the minimisation's (the objective's warm start moves, so the cache is
-    /// dropped); `dofs` moves along the mode if one lowered the energy, and then `true`.
+    /// counted with the minimisation's; `dofs` moves along the mode if one lowered the
+    /// energy, and then `true`. The cached energy and gradient at the old `dofs` stay valid
+    /// (the probes move only the objective's warm start), so a search that takes no step
+    /// costs no re-evaluation there.
     fn run<O: Objective>(
         &mut self,
         cell: &RefCell<AdapterState<'_, O>>,
@@ -349,12 +352,10 @@ impl Searches {
         let AdapterState {
             objective,
             evaluations,
-            cache,
             ..
         } = &mut *st;
         let found = escape(&mut **objective, dofs, e0, &g0, fixed, precond, options);
         *evaluations += found.evaluations;
-        *cache = None;
         self.lowest = found.lowest.is_finite().then_some(found.lowest);
         Ok(match found.step {
             Some(step) => {
