@@ -211,3 +211,41 @@ fn the_roller_rests_where_the_point_kernel_vanishes_and_the_energy_converges_wit
         "2.5 A spans within 5e-4 of 1.25 A"
     );
 }
+
+#[test]
+fn the_contact_springs_carry_the_normal_stiffness_of_a_pressed_roller() {
+    // The preconditioner's contact springs k = (w_p / A_atom) rho_c Phi_R''(h) along u:
+    // for the roller's own motion (rate v) their sum of k (u . v)^2 is d^2E/dlambda^2 less
+    // the parts a preconditioner leaves out (the concave tail, where k < 0, and the turning
+    // of u, Phi_R' (1 - (u . v)^2) / d). With the roller pressed 0.6 A below its first gap
+    // those parts are small against the repulsion.
+    let (w, x, r) = wall(24, 20);
+    let set = rollers(r, 3.2);
+    let walls = [w];
+    let locals = [x];
+    let v = set.rollers()[0].rate;
+    let lambda = 0.6;
+    let mut springs = 0.0;
+    let mut count = 0;
+    set.normal_springs(&walls, &locals, lambda, &mut |s| {
+        assert_eq!(s.wall, 0);
+        assert!(s.element < walls[0].elements().len());
+        assert!((s.values.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(s.k > 0.0 && (s.u.norm() - 1.0).abs() < 1e-12);
+        springs += s.k * s.u.dot(&v).powi(2);
+        count += 1;
+    });
+    let energy = |lambda: f64| set.evaluate(&walls, &locals, lambda, None).energy;
+    let h = 1e-3;
+    let second = (energy(lambda + h) - 2.0 * energy(lambda) + energy(lambda - h)) / (h * h);
+    println!("{count} springs: sum k (u.v)^2 = {springs:.4e}, d2E/dlambda2 = {second:.4e} eV/A^2");
+    assert!(count > 0 && second > 0.0);
+    assert!(
+        (springs / second - 1.0).abs() < 0.05,
+        "springs {springs:.4e} against the contact's stiffness {second:.4e}"
+    );
+    // No roller in reach: no spring.
+    let mut none = 0;
+    set.normal_springs(&walls, &locals, -20.0, &mut |_| none += 1);
+    assert_eq!(none, 0);
+}

@@ -180,7 +180,7 @@ fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() 
         let p = ShellPreconditioner::new(&tube, &x, Some(&fixed)).unwrap();
         let mut rng = Rng::new(5);
         let y: Vec<f64> = x.iter().map(|v| v + 0.05 * rng.sym()).collect();
-        let again = p.rebuild(&tube, &y, Some(&fixed), 0.0).unwrap();
+        let again = p.rebuild(&tube, &y, Some(&fixed), 0.0, 0.0).unwrap();
         let fresh = ShellPreconditioner::new(&tube, &y, Some(&fixed)).unwrap();
         assert!(again.shares_symbolic(&p) && !fresh.shares_symbolic(&p));
         assert_eq!(again.ordering(), fresh.ordering());

@@ -64,6 +64,20 @@ pub struct RollerSet {
     r_cut: f64,
 }
 
+/// The normal stiffness of the contact at one wall point: energy k (u . dx)^2 / 2 for a
+/// small move dx of the point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSpring {
+    pub wall: usize,
+    pub element: usize,
+    /// The basis values of the element's control points at the point.
+    pub values: [f64; NODES],
+    /// Unit vector from the roller's axis to the point.
+    pub u: Vec3,
+    /// (w_p / A_atom) rho_c Phi_R''(h), eV/A^2.
+    pub k: f64,
+}
+
 /// What one evaluation of the rollers gives.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ContactForces {
@@ -160,6 +174,52 @@ impl RollerSet {
         let d = perp.norm();
         let h = d - self.radius_a;
         (h < self.r_cut && d > 0.0).then(|| (h, perp / d))
+    }
+
+    /// The normal stiffness of the contact at every wall point within the rollers' cutoff
+    /// at load `lambda`, for a preconditioner: `spring` is called with each
+    /// [`ContactSpring`] of k > 0 (points where the kernel is concave are skipped; the
+    /// curvature of the distance across u is dropped). Phi_R'' is a central
+    /// difference of the tabulated Phi_R' over 0.01 A, ample for a preconditioner.
+    pub fn normal_springs(
+        &self,
+        walls: &[Wall],
+        locals: &[Vec<f64>],
+        lambda: f64,
+        spring: &mut dyn FnMut(&ContactSpring),
+    ) {
+        const DH: f64 = 5e-3;
+        let axes: Vec<(Vec3, Vec3)> = self
+            .rollers
+            .iter()
+            .map(|r| (r.point_at(lambda), r.direction))
+            .collect();
+        for (w, wall) in walls.iter().enumerate() {
+            let per_area = self.density / wall.density().lattice.area_per_atom();
+            for e in 0..wall.elements().len() {
+                let xe = wall.gather(e, &locals[w]);
+                for qp in wall.element_points(e) {
+                    let x: Vec3 = (0..NODES).map(|k| xe[k] * qp.value[k]).sum();
+                    for &(c, a) in &axes {
+                        let Some((h, u)) = self.gap(x, c, a) else {
+                            continue;
+                        };
+                        let curvature =
+                            (self.kernel.eval(h + DH).1 - self.kernel.eval(h - DH).1) / (2.0 * DH);
+                        let k = per_area * qp.weight * curvature;
+                        if k > 0.0 && k.is_finite() {
+                            spring(&ContactSpring {
+                                wall: w,
+                                element: e,
+                                values: qp.value,
+                                u,
+                                k,
+                            });
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Energy, and (if `grads`) the wall gradients added into `grads[w]` (wall-local

@@ -17,7 +17,13 @@
 //!   vdW: k (n . (dx_p - dy_q))^2, k = rho_A rho_B Phi''(gap) w, y_q the point of the other
 //!     wall with the same fractional parameters;
 //!   bridges: per master point standing for N bridges, N k_r (n . (dx_p - dy_q))^2 plus
-//!     N k_theta / r_0^2 |(I - n n^T)(dx_p - dy_q)|^2, y_q the facing slave point.
+//!     N k_theta / r_0^2 |(I - n n^T)(dx_p - dy_q)|^2, y_q the facing slave point;
+//!   rigid rollers (four-point bending), at the load the factor is built for: per wall point
+//!     in reach, k (u . dx_p)^2 with u the unit vector from the roller's axis and
+//!     k = (w / A_atom) rho_c Phi_R''(h) where positive ([`super::contact::RollerSet::normal_springs`]).
+//!     Without it nothing in P resists the tube's motion against the rollers (a free tube has
+//!     only the rollers to hold it), and P^-1 g moves the tube as a rigid body where the
+//!     contact should stop it: the four-point steps took 5-8 times the evaluations.
 //! Y, nu and D are REBO-II's flat-sheet values measured by the constitutive core (README:
 //! Y_s t = 242.9 N/m, nu = 0.397, D = 1.402 eV); precision is not needed here. Fixed DOFs are
 //! left out of the system; a small multiple of the mean diagonal is added so that rigid-body
@@ -194,7 +200,7 @@ impl ShellPreconditioner {
         x: &[f64],
         fixed: Option<&[bool]>,
     ) -> Result<Self, PreconditionerError> {
-        Self::build(tube, x, fixed, 0.0, None)
+        Self::build(tube, x, fixed, 0.0, 0.0, None)
     }
 
     /// [`Self::new`] with the initial-stress (geometric) stiffness of the membrane stress
@@ -205,7 +211,19 @@ impl ShellPreconditioner {
         fixed: Option<&[bool]>,
         stress: f64,
     ) -> Result<Self, PreconditionerError> {
-        Self::build(tube, x, fixed, stress, None)
+        Self::build(tube, x, fixed, stress, 0.0, None)
+    }
+
+    /// [`Self::with_stress`] with the tube's rigid rollers (if any) at load `body_load`: the
+    /// normal stiffness of their contact is part of P.
+    pub fn at_load(
+        tube: &Tube,
+        x: &[f64],
+        fixed: Option<&[bool]>,
+        stress: f64,
+        body_load: f64,
+    ) -> Result<Self, PreconditionerError> {
+        Self::build(tube, x, fixed, stress, body_load, None)
     }
 
     /// P assembled and factored again at `x`, for the same tube and fixed DOFs, reusing
@@ -217,12 +235,14 @@ impl ShellPreconditioner {
         x: &[f64],
         fixed: Option<&[bool]>,
         stress: f64,
+        body_load: f64,
     ) -> Result<Self, PreconditionerError> {
         Self::build(
             tube,
             x,
             fixed,
             stress,
+            body_load,
             Some((self.pattern, self.symbolic.clone(), self.ordering)),
         )
     }
@@ -244,6 +264,7 @@ impl ShellPreconditioner {
         x: &[f64],
         fixed: Option<&[bool]>,
         stress: f64,
+        body_load: f64,
         reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
     ) -> Result<Self, PreconditionerError> {
         if !(stress.is_finite() && (0.0..=1.0).contains(&stress)) {
@@ -259,7 +280,7 @@ impl ShellPreconditioner {
             geometric,
             axial,
             pattern_s: t1,
-        } = Self::assemble(tube, x, stress > 0.0)?;
+        } = Self::assemble(tube, x, stress > 0.0, body_load)?;
         let t2 = t0.elapsed().as_secs_f64();
         // The requested share of the initial-stress stiffness, then half of it, then none.
         let shares: &[f64] = if geometric.is_some() {
@@ -315,7 +336,7 @@ impl ShellPreconditioner {
         stress: f64,
         u: &[f64],
     ) -> Result<f64, PreconditionerError> {
-        let a = Self::assemble(tube, x, stress != 0.0)?;
+        let a = Self::assemble(tube, x, stress != 0.0, 0.0)?;
         let mut q = a.blocks.quadratic_form(u);
         if let Some(g) = &a.geometric {
             q += stress * g.quadratic_form(u);
@@ -329,6 +350,7 @@ impl ShellPreconditioner {
         tube: &Tube,
         x: &[f64],
         with_stress: bool,
+        body_load: f64,
     ) -> Result<Assembled, PreconditionerError> {
         let t0 = std::time::Instant::now();
         let n = tube.dof_count();
@@ -552,6 +574,18 @@ impl ShellPreconditioner {
                     }
                 }
             }
+        }
+        // Roller contact: k (u . dx_p)^2 per wall point in reach, u from the roller's axis.
+        if let Some(rollers) = tube.rollers() {
+            rollers.normal_springs(walls, &wall_dofs, body_load, &mut |s| {
+                let nodes = walls[s.wall].elements()[s.element].nodes;
+                for (a, &va) in nodes.iter().zip(&s.values) {
+                    for (b, &vb) in nodes.iter().zip(&s.values) {
+                        let (i, j) = (node_of(s.wall, *a), node_of(s.wall, *b));
+                        blocks.add(i, j, s.k * va * vb, &s.u, &s.u);
+                    }
+                }
+            });
         }
         // vdW and bridge springs k (d . (dx_p - dy_q))^2 along their direction d.
         for s in &springs {

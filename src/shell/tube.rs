@@ -869,8 +869,8 @@ impl super::relax::Objective for TubeObjective<'_> {
             _ => None,
         };
         let built = match stale {
-            Some(old) => old.rebuild(self.tube, x, fixed, stress),
-            None => ShellPreconditioner::with_stress(self.tube, x, fixed, stress),
+            Some(old) => old.rebuild(self.tube, x, fixed, stress, self.state.body_load),
+            None => ShellPreconditioner::at_load(self.tube, x, fixed, stress, self.state.body_load),
         };
         Some(
             built
