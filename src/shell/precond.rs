@@ -226,9 +226,9 @@ impl ShellPreconditioner {
         Self::build(tube, x, fixed, stress, body_load, None)
     }
 
-    /// P assembled and factored again at `x`, for the same tube and fixed DOFs, reusing
-    /// this one's symbolic factorisation (ordering and pattern; the pattern depends on the
-    /// tube and the fixed DOFs only, not on the geometry).
+    /// P assembled and factored again at `x` (rollers, if any, at `body_load`), for the same
+    /// tube and fixed DOFs, reusing this one's symbolic factorisation (ordering and pattern;
+    /// the pattern depends on the tube and the fixed DOFs only, not on the geometry).
     pub fn rebuild(
         &self,
         tube: &Tube,
