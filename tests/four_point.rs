@@ -9,6 +9,7 @@ mod common;
 use cntqc::scene::run::{run_scene, Progress};
 use cntqc::scene::Scene;
 use cntqc::shell::loads::{Load, LoadKind};
+use cntqc::shell::precond::ShellPreconditioner;
 use std::path::Path;
 
 const SCENE: &str = r#"{
@@ -100,5 +101,46 @@ fn four_point_bending_balances_and_bends_with_the_exact_rigidity() {
         rel.abs() < 0.05,
         "EI within 5 % of the exact tubes: {:+.2} %",
         100.0 * rel
+    );
+
+    // The shell preconditioner holds the rollers' contact at the load it is built for. Its
+    // loading rollers' part (P at the last load less P with those rollers moved out of
+    // reach; the supports do not move with the load) along a rigid move of the tube along
+    // their motion v is the contact energy's second derivative along that motion (only
+    // they move): d2E/dlambda2 = u.P_loading.u |v|^2, u = v / |v| on every node (a
+    // preconditioner's normal springs, which leave out the concave tail: to 15 %).
+    let v = rollers
+        .rollers()
+        .iter()
+        .map(|r| r.rate)
+        .find(|v| v.norm() > 0.0)
+        .expect("loading rollers move with the load");
+    let mut u = vec![0.0; dofs.len()];
+    for k in (0..dofs.len()).step_by(3) {
+        for d in 0..3 {
+            u[k + d] = v[d] / v.norm();
+        }
+    }
+    let far = last.load - 1e4;
+    let contact_part = ShellPreconditioner::quadratic_form(&r.tube, &dofs, 0.0, last.load, &u)
+        .unwrap()
+        - ShellPreconditioner::quadratic_form(&r.tube, &dofs, 0.0, far, &u).unwrap();
+    let contact = |lambda: f64, state: &mut cntqc::shell::TubeState| {
+        state.body_load = lambda;
+        r.tube.contact(&dofs, state).unwrap().energy
+    };
+    let h = 1e-3;
+    let second = (contact(last.load + h, &mut state) - 2.0 * contact(last.load, &mut state)
+        + contact(last.load - h, &mut state))
+        / (h * h);
+    let springs = contact_part * v.norm_squared();
+    println!("loading rollers' contact in P along their motion: {springs:.4e} eV/A^2, d2E/dlambda2 {second:.4e}");
+    assert!(
+        second > 0.0,
+        "the loading rollers press the tube: {second:.3e}"
+    );
+    assert!(
+        (springs / second - 1.0).abs() < 0.15,
+        "P's contact part {springs:.4e} against d2E/dlambda2 {second:.4e}"
     );
 }

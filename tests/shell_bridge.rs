@@ -503,8 +503,8 @@ fn preconditioner_bridge_springs_are_the_unstrained_bridges_second_derivatives()
     let n_inner = 3 * p.inner.control_points();
     let n = bridges(&p, 0.01);
     let form = |u: &[f64]| {
-        ShellPreconditioner::quadratic_form(&bridged, &x, 0.0, u).unwrap()
-            - ShellPreconditioner::quadratic_form(&plain, &x, 0.0, u).unwrap()
+        ShellPreconditioner::quadratic_form(&bridged, &x, 0.0, 0.0, u).unwrap()
+            - ShellPreconditioner::quadratic_form(&plain, &x, 0.0, 0.0, u).unwrap()
     };
     let mut axial = vec![0.0; x.len()];
     for c in axial[..n_inner].chunks_exact_mut(3) {

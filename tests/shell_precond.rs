@@ -276,9 +276,9 @@ fn initial_stress_stiffness_is_the_stress_part_of_the_membrane_hessian() {
         let second = (-at(2.0 * h) + 16.0 * at(h) - 30.0 * at(0.0) + 16.0 * at(-h) - at(-2.0 * h))
             / (12.0 * h * h);
         let stress_part = second - membrane(&x, &u).1;
-        let p1 = ShellPreconditioner::quadratic_form(&tube, &x, 1.0, &u).unwrap();
-        let p0 = ShellPreconditioner::quadratic_form(&tube, &x, 0.0, &u).unwrap();
-        let half = ShellPreconditioner::quadratic_form(&tube, &x, 0.5, &u).unwrap();
+        let p1 = ShellPreconditioner::quadratic_form(&tube, &x, 1.0, 0.0, &u).unwrap();
+        let p0 = ShellPreconditioner::quadratic_form(&tube, &x, 0.0, 0.0, &u).unwrap();
+        let half = ShellPreconditioner::quadratic_form(&tube, &x, 0.5, 0.0, &u).unwrap();
         let geo = p1 - p0;
         let rel = (geo - stress_part).abs() / stress_part.abs();
         println!(

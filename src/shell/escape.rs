@@ -5,7 +5,7 @@
 //! pairs with s.y <= 0 are not stored by L-BFGS ([`super::plbfgs`]), so it never models the
 //! negative curvature; the buckling mode then grows from the imperfection by a small factor
 //! per iteration, and the descent was thought to be why it takes hundreds to thousands of
-//! iterations (the four-point bending scene's bifurcation step: 1,503 iterations; 162 once
+//! iterations (the four-point bending scene's bifurcation step: 1,340 iterations; 162 once
 //! the rollers' contact was in the preconditioner, [`super::precond`]). A direction of negative curvature,
 //! followed until the energy rises, is meant to skip that growth (Nocedal & Wright,
 //! Numerical Optimization, 2nd ed., section 4.3 and 7.1 on negative-curvature directions; the

@@ -41,8 +41,8 @@ pub struct StepOptions {
     /// Seeded imperfection added at the start of every step.
     pub imperfection: Option<Imperfection>,
     /// A step that needs more L-BFGS iterations than this drops the preconditioner, which
-    /// the next step rebuilds at its own start (a preconditioned step before buckling takes
-    /// 5-8 iterations).
+    /// the next step rebuilds at its own start (a preconditioned compression step before
+    /// buckling takes 2-11 iterations, README).
     #[serde(default = "default_refresh")]
     pub refresh_preconditioner_after: u64,
     /// How a step's start is predicted from the accepted states before it.

@@ -23,7 +23,8 @@
 //!     k = (w / A_atom) rho_c Phi_R''(h) where positive ([`super::contact::RollerSet::normal_springs`]).
 //!     Without it nothing in P resists the tube's motion against the rollers (a free tube has
 //!     only the rollers to hold it), and P^-1 g moves the tube as a rigid body where the
-//!     contact should stop it: the four-point steps took 5-8 times the evaluations.
+//!     contact should stop it: the four-point steps took 1.3-8.7 times the evaluations (the
+//!     bifurcation step of the 108 nm scene 8.7, README).
 //! Y, nu and D are REBO-II's flat-sheet values measured by the constitutive core (README:
 //! Y_s t = 242.9 N/m, nu = 0.397, D = 1.402 eV); precision is not needed here. Fixed DOFs are
 //! left out of the system; a small multiple of the mean diagonal is added so that rigid-body
@@ -328,15 +329,17 @@ impl ShellPreconditioner {
     }
 
     /// The quadratic form u^T B u of the assembled operator at `x` (no DOF held, no
-    /// regularisation): the shell and vdW-spring stiffness plus `stress` times the
-    /// initial-stress stiffness. For tests and diagnostics.
+    /// regularisation): the shell and vdW-spring stiffness, the rollers' contact at
+    /// `body_load` (if the tube has rollers), plus `stress` times the initial-stress
+    /// stiffness. For tests and diagnostics.
     pub fn quadratic_form(
         tube: &Tube,
         x: &[f64],
         stress: f64,
+        body_load: f64,
         u: &[f64],
     ) -> Result<f64, PreconditionerError> {
-        let a = Self::assemble(tube, x, stress != 0.0, 0.0)?;
+        let a = Self::assemble(tube, x, stress != 0.0, body_load)?;
         let mut q = a.blocks.quadratic_form(u);
         if let Some(g) = &a.geometric {
             q += stress * g.quadratic_form(u);

@@ -750,6 +750,9 @@ pub struct PreconditionerCache {
     pub factor: std::sync::Arc<ShellPreconditioner>,
     pub mask: Vec<bool>,
     pub current: bool,
+    /// The rollers' load it was built at (P holds their contact; a tube without rollers
+    /// ignores it).
+    pub body_load: f64,
 }
 
 impl TubeState {
@@ -861,8 +864,12 @@ impl super::relax::Objective for TubeObjective<'_> {
         stress: f64,
     ) -> Option<Result<std::sync::Arc<dyn super::plbfgs::Precondition>, String>> {
         let mask = fixed.map_or_else(|| vec![false; x.len()], <[bool]>::to_vec);
+        // With rollers, P holds their contact at one load: a factor built at another is stale.
+        let same_load = |c: &PreconditionerCache| {
+            self.tube.rollers().is_none() || c.body_load == self.state.body_load
+        };
         let stale = match &self.state.preconditioner {
-            Some(c) if c.mask == mask && c.current => {
+            Some(c) if c.mask == mask && c.current && same_load(c) => {
                 return Some(Ok(c.factor.clone()));
             }
             Some(c) if c.mask == mask => Some(c.factor.clone()),
@@ -880,6 +887,7 @@ impl super::relax::Objective for TubeObjective<'_> {
                         factor: p.clone(),
                         mask,
                         current: true,
+                        body_load: self.state.body_load,
                     });
                     p as std::sync::Arc<dyn super::plbfgs::Precondition>
                 })
