@@ -66,14 +66,16 @@ fn dwcnt_prebuckling_stiffness_matches_the_exact_tubes_within_3_percent() {
     let r = run(&prebuckling(s), &path);
     let (k, km, exact, flat) = report("DWCNT 6 nm", &r);
     // The two grips' reactions balance (translation invariance), up to the residual forces
-    // on the free DOFs at the stopping test.
+    // on the free DOFs at the stopping test (their axial sum). Measured 1e-6 of the
+    // reaction, asserted 1e-5 (5e-11 while P^-1 was applied in double precision: a
+    // preconditioned step then undershot the tolerance by more).
     for rec in r.run.records.iter().filter(|x| x.load > 0.0) {
         let imbalance = (rec.reaction - rec.reaction_bottom).abs() / rec.reaction.abs();
         println!(
             "strain {:.4}: top {:.4} eV/A, bottom {:.4} eV/A, imbalance {imbalance:.1e}",
             rec.load, rec.reaction, rec.reaction_bottom
         );
-        assert!(rec.converged && imbalance < 5e-10, "{imbalance}");
+        assert!(rec.converged && imbalance < 1e-5, "{imbalance}");
     }
     // The middle half is the tube itself: the exact tubes to discretisation error.
     assert!((km / exact - 1.0).abs() < 0.01, "{km} vs {exact}");

@@ -176,12 +176,13 @@ fn prebuckling_rigidity(
             "{label} {kind:?} {:.3e}: reaction {:.6e}, bottom {:.6e}, imbalance {imbalance:.1e}, mid load {:.6e}, {} it",
             rec.load, rec.reaction, rec.reaction_bottom, rec.mid_load, rec.iterations
         );
-        // Measured: torsion up to 6.2e-4 (the residual torque of the stopping test), bending
-        // 8e-10.
+        // The residual torque or moment of the stopping test. Measured: torsion up to 6.3e-4,
+        // bending up to 7.7e-5 (8e-10 while P^-1 was applied in double precision: a
+        // preconditioned step then undershot the tolerance by more).
         let bound = if kind == LoadKind::Torsion {
             2e-3
         } else {
-            1e-8
+            5e-4
         };
         assert!(rec.converged && imbalance < bound, "{imbalance}");
     }

@@ -34,6 +34,11 @@ fn scene(model: VdwModel, pc: PreconditionerKind) -> Scene {
     s
 }
 
+/// P^-1 is applied in single precision (`src/shell/precond.rs`, `values`), so symmetry holds
+/// to f32 round-off (measured 1e-9 to 4e-8 relative with DOFs held, up to 3e-6 without,
+/// where the rigid-body modes are only regularised), asserted at 1e-5; with DOFs held,
+/// u = P^-1 g solves (B + shift I) u = g, B the assembled operator, to a relative residual
+/// of 5e-7 to 2.1e-6 (measured), asserted at 1e-5.
 #[test]
 fn inverse_is_symmetric_positive_definite_and_respects_held_dofs() {
     let s = scene(VdwModel::Local, PreconditionerKind::Shell);
@@ -61,13 +66,22 @@ fn inverse_is_symmetric_positive_definite_and_respects_held_dofs() {
             let (pu, pv) = (p.apply(&u), p.apply(&v));
             let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
             let (uv, vu) = (dot(&u, &pv), dot(&v, &pu));
-            assert!(
-                (uv - vu).abs() < 1e-9 * uv.abs().max(dot(&u, &pu)),
-                "{uv} vs {vu}"
-            );
+            let asymmetry = (uv - vu).abs() / uv.abs().max(dot(&u, &pu));
+            println!("mask {}: asymmetry {asymmetry:.1e}", mask.is_some());
+            assert!(asymmetry < 1e-5, "{uv} vs {vu}");
             assert!(dot(&u, &pu) > 0.0);
             if let Some(m) = mask {
                 assert!(pu.iter().zip(m).all(|(z, &f)| !f || *z == 0.0));
+                let bu = ShellPreconditioner::operator_product(&tube, &x, 0.0, 0.0, &pu).unwrap();
+                let shift = p.regularisation();
+                let (mut r2, mut g2) = (0.0, 0.0);
+                for i in (0..n).filter(|&i| !m[i]) {
+                    r2 += (bu[i] + shift * pu[i] - u[i]).powi(2);
+                    g2 += u[i] * u[i];
+                }
+                let residual = (r2 / g2).sqrt();
+                println!("residual of P u = g: {residual:.1e}");
+                assert!(residual < 1e-5, "relative residual {residual:e}");
             }
         }
     }

@@ -66,7 +66,15 @@ pub struct ShellPreconditioner {
     /// factorisation belongs to.
     pattern: u64,
     ordering: Ordering,
-    values: Vec<f64>,
+    /// The Cholesky factor L, computed in double precision and kept in single: the solve
+    /// reads L once forwards and once backwards and is bound by memory traffic, so halving
+    /// the bytes makes it twice as fast on the 34 nm 10-wall tube (0.077 -> 0.039 s per
+    /// solve, 7.5e7 nonzeros), while P^-1 g moves by about 1e-6 of its norm (the
+    /// double-precision solve beside it over that scene to 2.5 %: median 9e-7, 90 % below
+    /// 1.7e-6, at most 2.3e-3 in the free relaxation), far below what a preconditioner
+    /// needs. The factorisation itself stays in double precision: done in single, L's
+    /// entries moved by 16-33 % (cancellation in the trailing pivots), and so would P.
+    values: Vec<f32>,
     /// With no DOF held: an orthonormal basis of the rigid-body motions at the build point
     /// (three translations, three infinitesimal rotations, the period rotating with the
     /// nodes), projected out of P^-1 g. P is only regularised along them, so its inverse
@@ -75,6 +83,8 @@ pub struct ShellPreconditioner {
     rigid: Vec<Vec<f64>>,
     /// The share of the initial-stress stiffness in P (0: none).
     stress: f64,
+    /// The regularisation on the diagonal.
+    shift: f64,
 }
 
 /// The fill-reducing ordering the factorisation uses.
@@ -142,21 +152,27 @@ impl NodeBlocks {
         }
     }
 
-    /// u^T B u over the node blocks (u a DOF vector; entries past the nodes ignored).
-    fn quadratic_form(&self, u: &[f64]) -> f64 {
-        let mut q = 0.0;
+    /// B u over the node blocks (u a DOF vector; entries past the nodes ignored and zero in
+    /// the result).
+    fn product(&self, u: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; u.len()];
         for i in 0..self.start.len() - 1 {
             for k in self.start[i]..self.start[i + 1] {
                 let j = self.nbr[k];
                 let b = &self.blocks[k];
                 for r in 0..3 {
                     for c in 0..3 {
-                        q += u[3 * i + r] * b[r][c] * u[3 * j + c];
+                        out[3 * i + r] += b[r][c] * u[3 * j + c];
                     }
                 }
             }
         }
-        q
+        out
+    }
+
+    /// u^T B u over the node blocks.
+    fn quadratic_form(&self, u: &[f64]) -> f64 {
+        u.iter().zip(self.product(u)).map(|(a, b)| a * b).sum()
     }
 
     /// The same pattern with every block zero.
@@ -345,6 +361,30 @@ impl ShellPreconditioner {
             q += stress * g.quadratic_form(u);
         }
         Ok(q)
+    }
+
+    /// B u of the assembled operator of [`Self::quadratic_form`] (entries of the period
+    /// vector, if any, zero). For tests and diagnostics.
+    pub fn operator_product(
+        tube: &Tube,
+        x: &[f64],
+        stress: f64,
+        body_load: f64,
+        u: &[f64],
+    ) -> Result<Vec<f64>, PreconditionerError> {
+        let a = Self::assemble(tube, x, stress != 0.0, body_load)?;
+        let mut out = a.blocks.product(u);
+        if let Some(g) = &a.geometric {
+            for (o, v) in out.iter_mut().zip(g.product(u)) {
+                *o += stress * v;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The shift added to P's diagonal (eV/A^2; 1e-6 of the mean diagonal).
+    pub fn regularisation(&self) -> f64 {
+        self.shift
     }
 
     /// The operator's blocks at `x`: shell stiffness and vdW springs, and (if `with_stress`)
@@ -726,9 +766,10 @@ impl ShellPreconditioner {
             symbolic,
             pattern,
             ordering,
-            values: lvals,
+            values: lvals.iter().map(|&v| v as f32).collect(),
             rigid: Vec::new(),
             stress: 0.0,
+            shift,
         })
     }
 
@@ -802,18 +843,28 @@ impl ShellPreconditioner {
         };
         let mut g = g.to_vec();
         project(&mut g);
-        let mut rhs = faer::Mat::<f64>::from_fn(self.free.len(), 1, |i, _| g[self.free[i]]);
+        // In single precision (see `values`), on g scaled to unit maximum so that neither
+        // tiny nor huge gradients leave f32's range.
+        let scale = self.free.iter().fold(0.0f64, |m, &k| m.max(g[k].abs()));
+        let mut out = vec![0.0; g.len()];
+        if scale == 0.0 || !scale.is_finite() {
+            if !scale.is_finite() {
+                out.fill(f64::NAN);
+            }
+            return out;
+        }
+        let mut rhs =
+            faer::Mat::<f32>::from_fn(self.free.len(), 1, |i, _| (g[self.free[i]] / scale) as f32);
         let par = Par::Seq;
-        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, par));
+        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f32>(1, par));
         LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
             faer::Conj::No,
             rhs.as_mut(),
             par,
             MemStack::new(&mut mem),
         );
-        let mut out = vec![0.0; g.len()];
         for (i, &k) in self.free.iter().enumerate() {
-            out[k] = rhs[(i, 0)];
+            out[k] = scale * rhs[(i, 0)] as f64;
         }
         // Q P^-1 Q: symmetric, as the two-loop recursion needs.
         project(&mut out);
