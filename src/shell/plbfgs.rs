@@ -255,19 +255,10 @@ mod tests {
         }
     }
 
-    /// A reproducible pseudo-random sequence in [-1, 1).
+    /// A reproducible pseudo-random sequence in [-1, 1) (the imperfections' generator).
     fn sequence(seed: u64, n: usize) -> Vec<f64> {
-        let mut state = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (0..n)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            })
-            .collect()
+        let mut rng = crate::shell::loading::SplitMix::new(seed);
+        (0..n).map(|_| rng.next_symmetric()).collect()
     }
 
     fn spd(seed: u64, n: usize) -> DMatrix<f64> {

@@ -170,11 +170,6 @@ impl NodeBlocks {
         out
     }
 
-    /// u^T B u over the node blocks.
-    fn quadratic_form(&self, u: &[f64]) -> f64 {
-        u.iter().zip(self.product(u)).map(|(a, b)| a * b).sum()
-    }
-
     /// The same pattern with every block zero.
     fn zeroed(&self) -> Self {
         Self {
@@ -355,12 +350,8 @@ impl ShellPreconditioner {
         body_load: f64,
         u: &[f64],
     ) -> Result<f64, PreconditionerError> {
-        let a = Self::assemble(tube, x, stress != 0.0, body_load)?;
-        let mut q = a.blocks.quadratic_form(u);
-        if let Some(g) = &a.geometric {
-            q += stress * g.quadratic_form(u);
-        }
-        Ok(q)
+        let bu = Self::operator_product(tube, x, stress, body_load, u)?;
+        Ok(u.iter().zip(&bu).map(|(a, b)| a * b).sum())
     }
 
     /// B u of the assembled operator of [`Self::quadratic_form`] (entries of the period
