@@ -220,6 +220,52 @@ fn rebuild_reuses_the_symbolic_factorisation_and_the_smaller_factor_is_chosen() 
     assert_eq!(fills, [Ordering::Amd, Ordering::AxialBand]);
 }
 
+/// P is assembled in parallel (walls, ranges of rows) with every block summing its terms
+/// in one order, so it is the same to the last bit on one thread and on three; a rebuild
+/// under other fixed DOFs keeps the node pattern (not the symbolic factorisation) and
+/// equals a fresh build. On the DWCNT with its vdW springs and a tube with sp3 bridges.
+#[test]
+fn assembly_does_not_depend_on_the_threads_and_rebuilds_across_masks() {
+    let mut s = scene(VdwModel::Local, PreconditionerKind::Shell);
+    s.bridges = Some(
+        serde_json::from_value(
+            serde_json::json!({"type": "sp3", "density": 0.02, "params": "paper"}),
+        )
+        .unwrap(),
+    );
+    let (tube, x) = common::scene_tube(&s);
+    let n = x.len();
+    let fixed: Vec<bool> = (0..n).map(|i| i < 3 * 40).collect();
+    let mut rng = Rng::new(9);
+    let y: Vec<f64> = x.iter().map(|v| v + 0.03 * rng.sym()).collect();
+    let g: Vec<f64> = (0..n)
+        .map(|i| if fixed[i] { 0.0 } else { rng.sym() })
+        .collect();
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let p = ShellPreconditioner::new(&tube, &y, Some(&fixed)).unwrap();
+                let b = ShellPreconditioner::operator_product(&tube, &y, 0.5, 0.0, &g).unwrap();
+                (p.apply(&g), b)
+            })
+    };
+    let same_bits = |u: &[f64], v: &[f64]| u.iter().zip(v).all(|(a, b)| a.to_bits() == b.to_bits());
+    let (one, three) = (on(1), on(3));
+    assert!(same_bits(&one.0, &three.0), "P^-1 g depends on the threads");
+    assert!(same_bits(&one.1, &three.1), "B u depends on the threads");
+    let free = ShellPreconditioner::new(&tube, &x, None).unwrap();
+    let again = free.rebuild(&tube, &y, Some(&fixed), 0.0, 0.0).unwrap();
+    let fresh = ShellPreconditioner::new(&tube, &y, Some(&fixed)).unwrap();
+    assert!(!again.shares_symbolic(&free));
+    assert!(
+        same_bits(&again.apply(&g), &fresh.apply(&g)),
+        "a rebuild under other fixed DOFs differs from a fresh build"
+    );
+}
+
 /// The initial-stress stiffness of P is the exact stress part of the Hessian of the linear
 /// membrane energy E_lin = sum w (1/2) E : A : E, E = (C - I) / 2, that P's membrane rows
 /// linearise: along any direction u, u^T (P(1) - P(0)) u = d^2 E_lin(x + t u)/dt^2 at 0

@@ -65,6 +65,8 @@ pub struct ShellPreconditioner {
     /// A hash of the free DOFs and the pattern of the assembled matrix, which the symbolic
     /// factorisation belongs to.
     pattern: u64,
+    /// The node pattern of the assembled operator, which rebuilds reuse.
+    node_pattern: std::sync::Arc<NodePattern>,
     ordering: Ordering,
     /// The Cholesky factor L, computed in double precision and kept in single: the solve
     /// reads L once forwards and once backwards and is bound by memory traffic, so halving
@@ -85,6 +87,14 @@ pub struct ShellPreconditioner {
     stress: f64,
     /// The regularisation on the diagonal.
     shift: f64,
+}
+
+/// What a rebuild takes over from the factor it replaces.
+struct Reuse {
+    pattern: u64,
+    symbolic: std::sync::Arc<SymbolicCholesky<usize>>,
+    ordering: Ordering,
+    node_pattern: std::sync::Arc<NodePattern>,
 }
 
 /// The fill-reducing ordering the factorisation uses.
@@ -110,55 +120,140 @@ struct Assembled {
     geometric: Option<NodeBlocks>,
     /// Fractional axial position of every node, for the fill-reducing ordering.
     axial: Vec<f64>,
-    /// Seconds spent on the pattern.
+    /// Seconds spent on the springs and (if not reused) the pattern.
     pattern_s: f64,
 }
 
-/// Node-level sparse accumulation: for each global node (control point), its sorted
-/// neighbour nodes and one 3x3 block per neighbour.
-struct NodeBlocks {
-    start: Vec<usize>,
-    nbr: Vec<usize>,
-    blocks: Vec<[[f64; 3]; 3]>,
+type Block = [[f64; 3]; 3];
+
+/// One spring k (d . (dx_p - dy_q))^2 between a point p of one wall and a point q of
+/// another: a vdW spring per quadrature point, or one of a bridge's three. Nodes, basis
+/// values and k do not depend on the geometry, the direction d does (None where the surface
+/// is degenerate: the spring is then left out of P, though not out of its pattern).
+struct Spring {
+    own: [usize; NODES],
+    own_value: [f64; NODES],
+    other: [usize; NODES],
+    other_value: [f64; NODES],
+    k: f64,
+    direction: Option<Vec3>,
 }
 
-impl NodeBlocks {
-    fn new(adjacency: Vec<Vec<usize>>) -> Self {
-        let mut start = Vec::with_capacity(adjacency.len() + 1);
-        start.push(0);
-        let mut nbr = Vec::new();
-        for mut a in adjacency {
+/// P's sparsity over the nodes (control points): for each node its sorted neighbour nodes.
+/// It depends on the tube only (its meshes, vdW pairs and bridge pairs), not on the
+/// geometry, so a factor and its rebuilds share one (on the 34 nm 10-wall tube it took 0.4 s
+/// of a 3 s build, on one thread).
+struct NodePattern {
+    start: Vec<usize>,
+    nbr: Vec<usize>,
+    /// The number of nodes and springs it was built for (a cheap check that a reused
+    /// pattern belongs to the tube).
+    key: (usize, usize),
+}
+
+impl NodePattern {
+    /// The couplings of every element within its wall and of every spring.
+    fn new(tube: &Tube, springs: &[Spring]) -> Self {
+        use rayon::prelude::*;
+        let nodes = node_count(tube);
+        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nodes];
+        for (w, wall) in tube.walls().iter().enumerate() {
+            for el in wall.elements() {
+                for &a in &el.nodes {
+                    adjacency[node_of(tube, w, a)]
+                        .extend(el.nodes.iter().map(|&b| node_of(tube, w, b)));
+                }
+            }
+        }
+        // Springs come in runs with the same own nodes (the quadrature points of one
+        // element): their other nodes are merged first, which keeps the rows short.
+        let mut feet: Vec<usize> = Vec::new();
+        for (k, s) in springs.iter().enumerate() {
+            feet.extend_from_slice(&s.other);
+            if springs.get(k + 1).is_some_and(|t| t.own == s.own) {
+                continue;
+            }
+            feet.sort_unstable();
+            feet.dedup();
+            for &i in &s.own {
+                adjacency[i].extend_from_slice(&feet);
+            }
+            for &j in &feet {
+                adjacency[j].extend_from_slice(&s.own);
+            }
+            feet.clear();
+        }
+        adjacency.par_iter_mut().for_each(|a| {
             a.sort_unstable();
             a.dedup();
+        });
+        let mut start = Vec::with_capacity(nodes + 1);
+        start.push(0);
+        let mut nbr = Vec::with_capacity(adjacency.iter().map(Vec::len).sum());
+        for a in adjacency {
             nbr.extend_from_slice(&a);
             start.push(nbr.len());
         }
-        let blocks = vec![[[0.0; 3]; 3]; nbr.len()];
-        Self { start, nbr, blocks }
+        Self {
+            start,
+            nbr,
+            key: (nodes, springs.len()),
+        }
     }
 
     fn position(&self, i: usize, j: usize) -> usize {
         let row = &self.nbr[self.start[i]..self.start[i + 1]];
         self.start[i] + row.binary_search(&j).expect("node pair in the pattern")
     }
+}
 
-    fn add(&mut self, i: usize, j: usize, s: f64, u: &Vec3, v: &Vec3) {
-        let k = self.position(i, j);
-        let b = &mut self.blocks[k];
-        for (r, br) in b.iter_mut().enumerate() {
-            for (c, bc) in br.iter_mut().enumerate() {
-                *bc += s * u[r] * v[c];
-            }
+/// Node-level sparse accumulation: one 3x3 block per entry of a [`NodePattern`].
+struct NodeBlocks {
+    pattern: std::sync::Arc<NodePattern>,
+    blocks: Vec<Block>,
+}
+
+impl NodeBlocks {
+    /// Every block zero.
+    fn zeros(pattern: std::sync::Arc<NodePattern>) -> Self {
+        let blocks = vec![[[0.0; 3]; 3]; pattern.nbr.len()];
+        Self { pattern, blocks }
+    }
+
+    /// The rows bounds[k]..bounds[k + 1] as separate views (bounds ascending, from 0 to the
+    /// number of nodes), to add into from one thread each.
+    fn rows_mut(&mut self, bounds: &[usize]) -> Vec<RowBlocks<'_>> {
+        let pattern = self.pattern.as_ref();
+        let mut rest = self.blocks.as_mut_slice();
+        let mut views = Vec::with_capacity(bounds.len().saturating_sub(1));
+        for w in bounds.windows(2) {
+            let (base, end) = (pattern.start[w[0]], pattern.start[w[1]]);
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(end - base);
+            rest = tail;
+            views.push(RowBlocks {
+                pattern,
+                rows: w[0]..w[1],
+                base,
+                blocks: head,
+            });
         }
+        views
+    }
+
+    /// All rows as one view.
+    fn all_rows(&mut self) -> RowBlocks<'_> {
+        let nodes = self.pattern.start.len() - 1;
+        self.rows_mut(&[0, nodes]).pop().expect("one view")
     }
 
     /// B u over the node blocks (u a DOF vector; entries past the nodes ignored and zero in
     /// the result).
     fn product(&self, u: &[f64]) -> Vec<f64> {
+        let p = self.pattern.as_ref();
         let mut out = vec![0.0; u.len()];
-        for i in 0..self.start.len() - 1 {
-            for k in self.start[i]..self.start[i + 1] {
-                let j = self.nbr[k];
+        for i in 0..p.start.len() - 1 {
+            for k in p.start[i]..p.start[i + 1] {
+                let j = p.nbr[k];
                 let b = &self.blocks[k];
                 for r in 0..3 {
                     for c in 0..3 {
@@ -170,15 +265,6 @@ impl NodeBlocks {
         out
     }
 
-    /// The same pattern with every block zero.
-    fn zeroed(&self) -> Self {
-        Self {
-            start: self.start.clone(),
-            nbr: self.nbr.clone(),
-            blocks: vec![[[0.0; 3]; 3]; self.blocks.len()],
-        }
-    }
-
     /// self + s other, on the same pattern.
     fn plus_scaled(&self, other: &Self, s: f64) -> Self {
         let blocks = self
@@ -188,21 +274,61 @@ impl NodeBlocks {
             .map(|(a, b)| std::array::from_fn(|r| std::array::from_fn(|c| a[r][c] + s * b[r][c])))
             .collect();
         Self {
-            start: self.start.clone(),
-            nbr: self.nbr.clone(),
+            pattern: self.pattern.clone(),
             blocks,
         }
     }
 
+    /// The block of node pair (i, j).
+    fn block(&self, i: usize, j: usize) -> &Block {
+        &self.blocks[self.pattern.position(i, j)]
+    }
+}
+
+/// The blocks of the rows `rows` of a [`NodeBlocks`], to add into.
+struct RowBlocks<'a> {
+    pattern: &'a NodePattern,
+    rows: std::ops::Range<usize>,
+    /// Index of the first of `blocks` in the whole.
+    base: usize,
+    blocks: &'a mut [Block],
+}
+
+impl RowBlocks<'_> {
+    fn slot(&mut self, i: usize, j: usize) -> &mut Block {
+        debug_assert!(self.rows.contains(&i), "row {i} outside {:?}", self.rows);
+        &mut self.blocks[self.pattern.position(i, j) - self.base]
+    }
+
+    /// Adds s u v^T to block (i, j).
+    fn add(&mut self, i: usize, j: usize, s: f64, u: &Vec3, v: &Vec3) {
+        let b = self.slot(i, j);
+        for (r, br) in b.iter_mut().enumerate() {
+            for (c, bc) in br.iter_mut().enumerate() {
+                *bc += s * u[r] * v[c];
+            }
+        }
+    }
+
+    /// Adds m to block (i, j).
     fn add_block(&mut self, i: usize, j: usize, m: &Mat3) {
-        let k = self.position(i, j);
-        let b = &mut self.blocks[k];
+        let b = self.slot(i, j);
         for (r, br) in b.iter_mut().enumerate() {
             for (c, bc) in br.iter_mut().enumerate() {
                 *bc += m[(r, c)];
             }
         }
     }
+}
+
+/// Control points of the tube (a periodic tube's period vector, its last 3 DOFs, is none).
+fn node_count(tube: &Tube) -> usize {
+    tube.period_offset().unwrap_or(tube.dof_count()) / 3
+}
+
+/// The global node of control point `local` of wall `w`.
+fn node_of(tube: &Tube, w: usize, local: usize) -> usize {
+    tube.offset(w) / 3 + local
 }
 
 impl ShellPreconditioner {
@@ -239,8 +365,9 @@ impl ShellPreconditioner {
     }
 
     /// P assembled and factored again at `x` (rollers, if any, at `body_load`), for the same
-    /// tube and fixed DOFs, reusing this one's symbolic factorisation (ordering and pattern;
-    /// the pattern depends on the tube and the fixed DOFs only, not on the geometry).
+    /// tube, reusing this one's node pattern and, if the fixed DOFs are the same, its
+    /// symbolic factorisation (ordering and pattern; the pattern depends on the tube and the
+    /// fixed DOFs only, not on the geometry).
     pub fn rebuild(
         &self,
         tube: &Tube,
@@ -255,7 +382,12 @@ impl ShellPreconditioner {
             fixed,
             stress,
             body_load,
-            Some((self.pattern, self.symbolic.clone(), self.ordering)),
+            Some(Reuse {
+                pattern: self.pattern,
+                symbolic: self.symbolic.clone(),
+                ordering: self.ordering,
+                node_pattern: self.node_pattern.clone(),
+            }),
         )
     }
 
@@ -277,7 +409,7 @@ impl ShellPreconditioner {
         fixed: Option<&[bool]>,
         stress: f64,
         body_load: f64,
-        reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
+        reuse: Option<Reuse>,
     ) -> Result<Self, PreconditionerError> {
         if !(stress.is_finite() && (0.0..=1.0).contains(&stress)) {
             return Err(PreconditionerError::Build(format!(
@@ -292,7 +424,13 @@ impl ShellPreconditioner {
             geometric,
             axial,
             pattern_s: t1,
-        } = Self::assemble(tube, x, stress > 0.0, body_load)?;
+        } = Self::assemble(
+            tube,
+            x,
+            stress > 0.0,
+            body_load,
+            reuse.as_ref().map(|r| r.node_pattern.clone()),
+        )?;
         let t2 = t0.elapsed().as_secs_f64();
         // The requested share of the initial-stress stiffness, then half of it, then none.
         let shares: &[f64] = if geometric.is_some() {
@@ -310,7 +448,7 @@ impl ShellPreconditioner {
                 }
                 _ => &blocks,
             };
-            r = Self::factor(m, n, nodes, fixed, &axial, reuse.clone()).map(|mut p| {
+            r = Self::factor(m, n, nodes, fixed, &axial, reuse.as_ref()).map(|mut p| {
                 p.stress = share * stress;
                 p
             });
@@ -333,7 +471,7 @@ impl ShellPreconditioner {
                 "preconditioner: pattern {t1:.3} s, assembly {:.3} s, factor {:.3} s, {} node blocks",
                 t2 - t1,
                 t0.elapsed().as_secs_f64() - t2,
-                blocks.nbr.len()
+                blocks.pattern.nbr.len()
             );
         }
         r
@@ -363,7 +501,7 @@ impl ShellPreconditioner {
         body_load: f64,
         u: &[f64],
     ) -> Result<Vec<f64>, PreconditionerError> {
-        let a = Self::assemble(tube, x, stress != 0.0, body_load)?;
+        let a = Self::assemble(tube, x, stress != 0.0, body_load, None)?;
         let mut out = a.blocks.product(u);
         if let Some(g) = &a.geometric {
             for (o, v) in out.iter_mut().zip(g.product(u)) {
@@ -379,44 +517,121 @@ impl ShellPreconditioner {
     }
 
     /// The operator's blocks at `x`: shell stiffness and vdW springs, and (if `with_stress`)
-    /// the initial-stress stiffness of unit share on the same pattern.
+    /// the initial-stress stiffness of unit share on the same pattern (`pattern`: the
+    /// tube's, if already known). The shell part is assembled wall by wall and the springs
+    /// by ranges of rows, in parallel; every block sums its terms in the same order on any
+    /// number of threads, so P does not depend on it.
     fn assemble(
         tube: &Tube,
         x: &[f64],
         with_stress: bool,
         body_load: f64,
+        pattern: Option<std::sync::Arc<NodePattern>>,
     ) -> Result<Assembled, PreconditionerError> {
+        use rayon::prelude::*;
         let t0 = std::time::Instant::now();
-        let n = tube.dof_count();
-        // Control points; a periodic tube's period vector T (the last 3 DOFs) is no node.
-        let nodes = tube.period_offset().unwrap_or(n) / 3;
-        let node_of = |w: usize, local: usize| tube.offset(w) / 3 + local;
+        let nodes = node_count(tube);
+        let walls = tube.walls();
+        let wall_dofs: Vec<Vec<f64>> = (0..walls.len()).map(|i| tube.wall_dofs(i, x)).collect();
+        let springs = Self::springs(tube, &wall_dofs)?;
+        let pattern = pattern
+            .filter(|p| p.key == (nodes, springs.len()))
+            .unwrap_or_else(|| std::sync::Arc::new(NodePattern::new(tube, &springs)));
+        let mut blocks = NodeBlocks::zeros(pattern.clone());
+        let mut geometric = with_stress.then(|| NodeBlocks::zeros(pattern));
+        // Fractional axial position of every node, for the fill-reducing ordering.
+        let mut axial = vec![0.0; nodes];
+        for (w, wall) in walls.iter().enumerate() {
+            let (cols, rows) = (wall.mesh().columns, wall.rows());
+            for j in 0..rows {
+                for i in 0..cols {
+                    axial[node_of(tube, w, wall.control_index(i, j))] =
+                        (j as f64 + 0.5) / rows as f64;
+                }
+            }
+        }
+        let t1 = t0.elapsed().as_secs_f64();
+        // Shell stiffness, each wall into its own rows.
+        let wall_rows: Vec<usize> = (0..walls.len())
+            .map(|w| node_of(tube, w, 0))
+            .chain([nodes])
+            .collect();
+        let views = blocks.rows_mut(&wall_rows);
+        let geo_views: Vec<Option<RowBlocks<'_>>> = match geometric.as_mut() {
+            Some(g) => g.rows_mut(&wall_rows).into_iter().map(Some).collect(),
+            None => (0..walls.len()).map(|_| None).collect(),
+        };
+        views
+            .into_par_iter()
+            .zip(geo_views)
+            .enumerate()
+            .try_for_each(|(w, (mut view, mut geo))| {
+                shell_stiffness(tube, w, &wall_dofs[w], &mut view, geo.as_mut())
+            })?;
+        // Roller contact: k (u . dx_p)^2 per wall point in reach, u from the roller's axis.
+        if let Some(rollers) = tube.rollers() {
+            let mut all = blocks.all_rows();
+            rollers.normal_springs(walls, &wall_dofs, body_load, &mut |s| {
+                let el = walls[s.wall].elements()[s.element].nodes;
+                for (a, &va) in el.iter().zip(&s.values) {
+                    for (b, &vb) in el.iter().zip(&s.values) {
+                        let (i, j) = (node_of(tube, s.wall, *a), node_of(tube, s.wall, *b));
+                        all.add(i, j, s.k * va * vb, &s.u, &s.u);
+                    }
+                }
+            });
+        }
+        // vdW and bridge springs k (d . (dx_p - dy_q))^2 along their direction d, each range
+        // of rows taking the terms of its rows from every spring in turn.
+        let threads = rayon::current_num_threads().max(1);
+        let bounds: Vec<usize> = (0..=threads).map(|t| t * nodes / threads).collect();
+        blocks
+            .rows_mut(&bounds)
+            .into_par_iter()
+            .for_each(|mut view| {
+                for s in &springs {
+                    let Some(d) = s.direction else {
+                        continue;
+                    };
+                    let both = |i: usize| -> (usize, f64) {
+                        if i < NODES {
+                            (s.own[i], s.own_value[i])
+                        } else {
+                            (s.other[i - NODES], -s.other_value[i - NODES])
+                        }
+                    };
+                    for i in 0..2 * NODES {
+                        let (ni, vi) = both(i);
+                        if !view.rows.contains(&ni) {
+                            continue;
+                        }
+                        for j in 0..2 * NODES {
+                            let (nj, vj) = both(j);
+                            view.add(ni, nj, s.k * vi * vj, &d, &d);
+                        }
+                    }
+                }
+            });
+        Ok(Assembled {
+            blocks,
+            geometric,
+            axial,
+            pattern_s: t1,
+        })
+    }
+
+    /// The vdW springs (one per quadrature point of the inner wall of each pair within
+    /// reach, to the point of the other wall with the same fractional parameters) and the
+    /// bridge springs (along the master's normal, k_r, and across it, k_theta / r_0^2,
+    /// between each master point and its facing slave point).
+    fn springs(tube: &Tube, wall_dofs: &[Vec<f64>]) -> Result<Vec<Spring>, PreconditionerError> {
         let sheet = tube
             .vdw()
             .map(|v| SheetPotential::new(v.law))
             .transpose()
             .map_err(|e| PreconditionerError::Build(e.to_string()))?;
-        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nodes];
-        for (w, wall) in tube.walls().iter().enumerate() {
-            for el in wall.elements() {
-                for &a in &el.nodes {
-                    adjacency[node_of(w, a)].extend(el.nodes.iter().map(|&b| node_of(w, b)));
-                }
-            }
-        }
         let walls = tube.walls();
         let radius = |w: usize| walls[w].reference_radius();
-        let wall_dofs: Vec<Vec<f64>> = (0..walls.len()).map(|i| tube.wall_dofs(i, x)).collect();
-        // One spring per quadrature point of a: its nodes and basis values, those of the facing
-        // point on b, the stiffness, and a's normal there (the spring's direction).
-        struct Spring {
-            own: [usize; NODES],
-            own_value: [f64; NODES],
-            other: [usize; NODES],
-            other_value: [f64; NODES],
-            k: f64,
-            normal: Vec3,
-        }
         let mut springs: Vec<Spring> = Vec::new();
         if let Some(sheet) = &sheet {
             for &(a, b) in tube.vdw_pairs() {
@@ -432,65 +647,43 @@ impl ShellPreconditioner {
                 let f2 = wb.mesh().axial_spans as f64 / wa.mesh().axial_spans as f64;
                 let tb = wb.period(&wall_dofs[b]).unwrap_or_else(Vec3::zeros);
                 for (e, el) in wa.elements().iter().enumerate() {
-                    let own = el.nodes.map(|i| node_of(a, i));
+                    let own = el.nodes.map(|i| node_of(tube, a, i));
                     let xe = wa.gather(e, &wall_dofs[a]);
-                    let mut feet: Vec<usize> = Vec::with_capacity(4 * NODES);
                     for qp in wa.element_points(e) {
-                        let Some(geo) = point_kinematics(qp, &xe) else {
-                            continue;
-                        };
                         let foot = surface_point(
                             wb,
                             &wall_dofs[b],
                             tb,
                             [qp.theta[0] * f1, qp.theta[1] * f2],
                         );
-                        let other = foot.nodes.map(|j| node_of(b, j));
-                        feet.extend_from_slice(&other);
                         springs.push(Spring {
                             own,
                             own_value: qp.value,
-                            other,
+                            other: foot.nodes.map(|j| node_of(tube, b, j)),
                             other_value: foot.value,
                             k: rho2 * curvature * qp.weight,
-                            normal: geo.normal,
+                            direction: point_kinematics(qp, &xe).map(|geo| geo.normal),
                         });
-                    }
-                    feet.sort_unstable();
-                    feet.dedup();
-                    for &i in &own {
-                        adjacency[i].extend_from_slice(&feet);
-                    }
-                    for &j in &feet {
-                        adjacency[j].extend_from_slice(&own);
                     }
                 }
             }
         }
-        // Bridge springs: along the master's normal (k_r) and across it (k_theta / r_0^2),
-        // between each master point and its facing slave point.
         for ((inner, outer), geometry) in tube.bridge_pairs() {
             let wo = &walls[*outer];
             for b in geometry.springs() {
-                let own = wo.elements()[b.element].nodes.map(|i| node_of(*outer, i));
+                let own = wo.elements()[b.element]
+                    .nodes
+                    .map(|i| node_of(tube, *outer, i));
                 let xe = wo.gather(b.element, &wall_dofs[*outer]);
-                let Some(geo) = point_kinematics(b.master, &xe) else {
-                    continue;
-                };
-                let other = b.slave_nodes.map(|j| node_of(*inner, j));
-                for &i in &own {
-                    adjacency[i].extend_from_slice(&other);
-                }
-                for &j in &other {
-                    adjacency[j].extend_from_slice(&own);
-                }
-                let t1 = geo.tangents[0].normalize();
-                let t2 = geo.normal.cross(&t1);
-                for (k, dir) in [
-                    (b.radial, geo.normal),
-                    (b.tangential, t1),
-                    (b.tangential, t2),
-                ] {
+                let frame = point_kinematics(b.master, &xe).map(|geo| {
+                    let t1 = geo.tangents[0].normalize();
+                    [geo.normal, t1, geo.normal.cross(&t1)]
+                });
+                let other = b.slave_nodes.map(|j| node_of(tube, *inner, j));
+                for (d, k) in [b.radial, b.tangential, b.tangential]
+                    .into_iter()
+                    .enumerate()
+                {
                     if k > 0.0 {
                         springs.push(Spring {
                             own,
@@ -498,152 +691,13 @@ impl ShellPreconditioner {
                             other,
                             other_value: b.slave_value,
                             k,
-                            normal: dir,
+                            direction: frame.map(|f| f[d]),
                         });
                     }
                 }
             }
         }
-        let mut blocks = NodeBlocks::new(adjacency);
-        let mut geometric = with_stress.then(|| blocks.zeroed());
-        // Fractional axial position of every node, for the fill-reducing ordering.
-        let mut axial = vec![0.0; nodes];
-        for (w, wall) in walls.iter().enumerate() {
-            let (cols, rows) = (wall.mesh().columns, wall.rows());
-            for j in 0..rows {
-                for i in 0..cols {
-                    axial[node_of(w, wall.control_index(i, j))] = (j as f64 + 0.5) / rows as f64;
-                }
-            }
-        }
-        let t1 = t0.elapsed().as_secs_f64();
-        // Shell stiffness.
-        let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
-        let a_mat = [
-            [ym, ym * POISSON, 0.0],
-            [ym * POISSON, ym, 0.0],
-            [0.0, 0.0, ym * 0.5 * (1.0 - POISSON)],
-        ];
-        let d = BENDING_RIGIDITY_EV;
-        let d_mat = [
-            [d, d * POISSON, 0.0],
-            [d * POISSON, d, 0.0],
-            [0.0, 0.0, d * 0.5 * (1.0 - POISSON)],
-        ];
-        for (w, wall) in walls.iter().enumerate() {
-            for (e, el) in wall.elements().iter().enumerate() {
-                let xe = wall.gather(e, &wall_dofs[w]);
-                // Element blocks summed over its quadrature points, then added once.
-                let mut local = [[Mat3::zeros(); NODES]; NODES];
-                // Initial-stress coefficients (times the 3 x 3 identity).
-                let mut geo_local = geometric.as_ref().map(|_| [[0.0f64; NODES]; NODES]);
-                for qp in wall.element_points(e) {
-                    let Some(geo) = point_kinematics(qp, &xe) else {
-                        return Err(PreconditionerError::Build(format!(
-                            "degenerate surface on wall {w}, element {e}"
-                        )));
-                    };
-                    let [x1, x2] = geo.tangents;
-                    let nn = geo.normal * geo.normal.transpose();
-                    // Membrane rows m_i(k) (3-vectors), A m(k), and bending coefficients.
-                    let m: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
-                        let [g1, g2] = qp.grad[k];
-                        [x1 * g1, x2 * g2, x1 * g2 + x2 * g1]
-                    });
-                    let am: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
-                        std::array::from_fn(|i| {
-                            m[k][0] * a_mat[i][0] + m[k][1] * a_mat[i][1] + m[k][2] * a_mat[i][2]
-                        })
-                    });
-                    let beta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
-                        let [h11, h22, h12] = qp.hess[k];
-                        [h11, h22, 2.0 * h12]
-                    });
-                    let dbeta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
-                        std::array::from_fn(|i| {
-                            (0..3).map(|j| d_mat[i][j] * beta[k][j]).sum::<f64>()
-                        })
-                    });
-                    let wq = qp.weight;
-                    if let Some(g) = geo_local.as_mut() {
-                        // S = A (C - I) / 2 (Voigt, engineering shear C_12).
-                        let e = [
-                            0.5 * (x1.dot(&x1) - 1.0),
-                            0.5 * (x2.dot(&x2) - 1.0),
-                            x1.dot(&x2),
-                        ];
-                        let sv: [f64; 3] = std::array::from_fn(|i| {
-                            a_mat[i][0] * e[0] + a_mat[i][1] * e[1] + a_mat[i][2] * e[2]
-                        });
-                        for (row, &[ga1, ga2]) in g.iter_mut().zip(&qp.grad) {
-                            for (v, &[gb1, gb2]) in row.iter_mut().zip(&qp.grad) {
-                                *v += wq
-                                    * (sv[0] * ga1 * gb1
-                                        + sv[1] * ga2 * gb2
-                                        + sv[2] * (ga1 * gb2 + ga2 * gb1));
-                            }
-                        }
-                    }
-                    for a in 0..NODES {
-                        for b in 0..NODES {
-                            let mut blk =
-                                nn * (wq * (0..3).map(|i| beta[a][i] * dbeta[b][i]).sum::<f64>());
-                            for i in 0..3 {
-                                blk += (m[a][i] * am[b][i].transpose()) * wq;
-                            }
-                            local[a][b] += blk;
-                        }
-                    }
-                }
-                for (row, &na) in local.iter().zip(&el.nodes) {
-                    for (blk, &nb) in row.iter().zip(&el.nodes) {
-                        blocks.add_block(node_of(w, na), node_of(w, nb), blk);
-                    }
-                }
-                if let (Some(g), Some(gl)) = (geometric.as_mut(), geo_local.as_ref()) {
-                    for (row, &na) in gl.iter().zip(&el.nodes) {
-                        for (&v, &nb) in row.iter().zip(&el.nodes) {
-                            g.add_block(node_of(w, na), node_of(w, nb), &(Mat3::identity() * v));
-                        }
-                    }
-                }
-            }
-        }
-        // Roller contact: k (u . dx_p)^2 per wall point in reach, u from the roller's axis.
-        if let Some(rollers) = tube.rollers() {
-            rollers.normal_springs(walls, &wall_dofs, body_load, &mut |s| {
-                let nodes = walls[s.wall].elements()[s.element].nodes;
-                for (a, &va) in nodes.iter().zip(&s.values) {
-                    for (b, &vb) in nodes.iter().zip(&s.values) {
-                        let (i, j) = (node_of(s.wall, *a), node_of(s.wall, *b));
-                        blocks.add(i, j, s.k * va * vb, &s.u, &s.u);
-                    }
-                }
-            });
-        }
-        // vdW and bridge springs k (d . (dx_p - dy_q))^2 along their direction d.
-        for s in &springs {
-            let both = |i: usize| -> (usize, f64) {
-                if i < NODES {
-                    (s.own[i], s.own_value[i])
-                } else {
-                    (s.other[i - NODES], -s.other_value[i - NODES])
-                }
-            };
-            for i in 0..2 * NODES {
-                let (ni, vi) = both(i);
-                for j in 0..2 * NODES {
-                    let (nj, vj) = both(j);
-                    blocks.add(ni, nj, s.k * vi * vj, &s.normal, &s.normal);
-                }
-            }
-        }
-        Ok(Assembled {
-            blocks,
-            geometric,
-            axial,
-            pattern_s: t1,
-        })
+        Ok(springs)
     }
 
     fn factor(
@@ -652,7 +706,7 @@ impl ShellPreconditioner {
         nodes: usize,
         fixed: Option<&[bool]>,
         axial: &[f64],
-        reuse: Option<(u64, std::sync::Arc<SymbolicCholesky<usize>>, Ordering)>,
+        reuse: Option<&Reuse>,
     ) -> Result<Self, PreconditionerError> {
         let is_fixed = |i: usize| fixed.is_some_and(|f| f[i]);
         let mut free_index = vec![usize::MAX; n];
@@ -666,13 +720,10 @@ impl ShellPreconditioner {
         // Mean diagonal of the free DOFs, for the regularisation.
         let mut diag_sum = 0.0;
         for node in 0..nodes {
-            let k = blocks.start[node]
-                + blocks.nbr[blocks.start[node]..blocks.start[node + 1]]
-                    .binary_search(&node)
-                    .expect("every node couples to itself");
-            for d in 0..3 {
+            let b = blocks.block(node, node);
+            for (d, row) in b.iter().enumerate() {
                 if !is_fixed(3 * node + d) {
-                    diag_sum += blocks.blocks[k][d][d];
+                    diag_sum += row[d];
                 }
             }
         }
@@ -692,8 +743,9 @@ impl ShellPreconditioner {
                 col_ptr.push(row_idx.len());
                 continue;
             }
-            for k in blocks.start[node]..blocks.start[node + 1] {
-                let other = blocks.nbr[k];
+            let p = blocks.pattern.as_ref();
+            for k in p.start[node]..p.start[node + 1] {
+                let other = p.nbr[k];
                 for dr in 0..3 {
                     let r = 3 * other + dr;
                     if r < c || is_fixed(r) {
@@ -721,7 +773,7 @@ impl ShellPreconditioner {
         let mat = SparseColMat::new(symbolic, values);
         let tf = std::time::Instant::now();
         let (symbolic, ordering) = match reuse {
-            Some((p, sym, ordering)) if p == pattern => (sym, ordering),
+            Some(r) if r.pattern == pattern => (r.symbolic.clone(), r.ordering),
             _ => {
                 let (sym, ordering) = Self::order(&mat, &free, axial)?;
                 (std::sync::Arc::new(sym), ordering)
@@ -756,6 +808,7 @@ impl ShellPreconditioner {
             free,
             symbolic,
             pattern,
+            node_pattern: blocks.pattern.clone(),
             ordering,
             values: lvals.iter().map(|&v| v as f32).collect(),
             rigid: Vec::new(),
@@ -861,6 +914,109 @@ impl ShellPreconditioner {
         project(&mut out);
         out
     }
+}
+
+/// The linear shell stiffness of wall `w` (DOFs `dofs`) into its rows `view`, and (if
+/// `geometric`) the initial-stress stiffness of unit share into the same rows of that one.
+fn shell_stiffness(
+    tube: &Tube,
+    w: usize,
+    dofs: &[f64],
+    view: &mut RowBlocks<'_>,
+    mut geometric: Option<&mut RowBlocks<'_>>,
+) -> Result<(), PreconditionerError> {
+    let wall = &tube.walls()[w];
+    let ym = YOUNG_2D_EV_PER_A2 / (1.0 - POISSON * POISSON);
+    let a_mat = [
+        [ym, ym * POISSON, 0.0],
+        [ym * POISSON, ym, 0.0],
+        [0.0, 0.0, ym * 0.5 * (1.0 - POISSON)],
+    ];
+    let d = BENDING_RIGIDITY_EV;
+    let d_mat = [
+        [d, d * POISSON, 0.0],
+        [d * POISSON, d, 0.0],
+        [0.0, 0.0, d * 0.5 * (1.0 - POISSON)],
+    ];
+    for (e, el) in wall.elements().iter().enumerate() {
+        let xe = wall.gather(e, dofs);
+        // Element blocks summed over its quadrature points, then added once.
+        let mut local = [[Mat3::zeros(); NODES]; NODES];
+        // Initial-stress coefficients (times the 3 x 3 identity).
+        let mut geo_local = geometric.as_ref().map(|_| [[0.0f64; NODES]; NODES]);
+        for qp in wall.element_points(e) {
+            let Some(geo) = point_kinematics(qp, &xe) else {
+                return Err(PreconditionerError::Build(format!(
+                    "degenerate surface on wall {w}, element {e}"
+                )));
+            };
+            let [x1, x2] = geo.tangents;
+            let nn = geo.normal * geo.normal.transpose();
+            // Membrane rows m_i(k) (3-vectors), A m(k), and bending coefficients.
+            let m: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
+                let [g1, g2] = qp.grad[k];
+                [x1 * g1, x2 * g2, x1 * g2 + x2 * g1]
+            });
+            let am: [[Vec3; 3]; NODES] = std::array::from_fn(|k| {
+                std::array::from_fn(|i| {
+                    m[k][0] * a_mat[i][0] + m[k][1] * a_mat[i][1] + m[k][2] * a_mat[i][2]
+                })
+            });
+            let beta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
+                let [h11, h22, h12] = qp.hess[k];
+                [h11, h22, 2.0 * h12]
+            });
+            let dbeta: [[f64; 3]; NODES] = std::array::from_fn(|k| {
+                std::array::from_fn(|i| (0..3).map(|j| d_mat[i][j] * beta[k][j]).sum::<f64>())
+            });
+            let wq = qp.weight;
+            if let Some(g) = geo_local.as_mut() {
+                // S = A (C - I) / 2 (Voigt, engineering shear C_12).
+                let e = [
+                    0.5 * (x1.dot(&x1) - 1.0),
+                    0.5 * (x2.dot(&x2) - 1.0),
+                    x1.dot(&x2),
+                ];
+                let sv: [f64; 3] = std::array::from_fn(|i| {
+                    a_mat[i][0] * e[0] + a_mat[i][1] * e[1] + a_mat[i][2] * e[2]
+                });
+                for (row, &[ga1, ga2]) in g.iter_mut().zip(&qp.grad) {
+                    for (v, &[gb1, gb2]) in row.iter_mut().zip(&qp.grad) {
+                        *v += wq
+                            * (sv[0] * ga1 * gb1
+                                + sv[1] * ga2 * gb2
+                                + sv[2] * (ga1 * gb2 + ga2 * gb1));
+                    }
+                }
+            }
+            for a in 0..NODES {
+                for b in 0..NODES {
+                    let mut blk = nn * (wq * (0..3).map(|i| beta[a][i] * dbeta[b][i]).sum::<f64>());
+                    for i in 0..3 {
+                        blk += (m[a][i] * am[b][i].transpose()) * wq;
+                    }
+                    local[a][b] += blk;
+                }
+            }
+        }
+        for (row, &na) in local.iter().zip(&el.nodes) {
+            for (blk, &nb) in row.iter().zip(&el.nodes) {
+                view.add_block(node_of(tube, w, na), node_of(tube, w, nb), blk);
+            }
+        }
+        if let (Some(g), Some(gl)) = (geometric.as_mut(), geo_local.as_ref()) {
+            for (row, &na) in gl.iter().zip(&el.nodes) {
+                for (&v, &nb) in row.iter().zip(&el.nodes) {
+                    g.add_block(
+                        node_of(tube, w, na),
+                        node_of(tube, w, nb),
+                        &(Mat3::identity() * v),
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Orthonormal rigid-body motions of the DOFs `x` (`nodes` control points, then possibly

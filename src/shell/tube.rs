@@ -872,8 +872,10 @@ impl super::relax::Objective for TubeObjective<'_> {
             Some(c) if c.mask == mask && c.current && same_load(c) => {
                 return Some(Ok(c.factor.clone()));
             }
-            Some(c) if c.mask == mask => Some(c.factor.clone()),
-            _ => None,
+            // Another load or geometry, or other fixed DOFs (the pattern is kept, the
+            // symbolic factorisation only for the same ones).
+            Some(c) => Some(c.factor.clone()),
+            None => None,
         };
         let built = match stale {
             Some(old) => old.rebuild(self.tube, x, fixed, stress, self.state.body_load),
