@@ -31,7 +31,7 @@ SWEEP_DIR = $(basename $(SWEEP))
 SWEEP_JOBS ?= $(JOBS)
 
 .PHONY: setup venv build calibrate fit table run sweep sweep-plan test test-rust test-physics test-python \
-        fixtures bench bench-post bench-rust validate stress fmt lint clean
+        fixtures bench bench-post bench-post-piece bench-rust validate stress fmt lint clean
 
 setup: venv build
 
@@ -112,6 +112,12 @@ validate: setup
 # bench/post_buckling.json): bench/post_buckling.csv, post_buckling_limit.json, post_buckling.png.
 bench-post: setup
 	$(PY) bench/post_buckling.py --jobs $(JOBS) --binary $(CNTQC)
+
+# The same on the 6 nm piece of the 10-wall tube to 4 %, each setting against the reference
+# model at every converged load (issue 8): bench/post_buckling_mwcnt10{.csv,.png,_steps.csv}.
+# About 40 minutes on 2 cores (the reference, exact vdW on 2.5 A, takes most of it).
+bench-post-piece: setup
+	$(PY) bench/post_buckling.py --config bench/post_buckling_mwcnt10.json --jobs $(JOBS) --binary $(CNTQC)
 
 # The stress suite: 1,250 seeded cases (1,000 solves) (perturbed starts, extreme compression, twist and
 # tension, bridges breaking, near-degenerate meshes, malformed scenes), each ending converged

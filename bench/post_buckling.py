@@ -27,6 +27,15 @@ before that drop, pre-buckling), `energy_post_ev` (at `post_strain`), `phase` th
 `post_strain`). The three finest cases marked `"uniform"` give the limit E0 of E(h) = E0 +
 c h^p (p on a grid; the order is not constant from 1 to 2.5 A), written to
 OUT/post_buckling_limit.json with p.
+
+A config may also name a `reference` case (the 10-wall piece, bench/post_buckling_mwcnt10.json:
+issue 8's "within 1 % of the reference model at every converged step"): every case is then
+compared with it at each load both converged, written to OUT/PREFIX_steps.csv (`case`, `load`,
+`energy_ev`, `reference_energy_ev`, `rel_error` = E / E_ref - 1) and summarised per case in
+the main table (`max_abs_rel_error`, `worst_load`, `loads_compared`, `loads_missing`: loads
+the reference converged and the case did not). Other config keys: `prefix` (output file stem,
+default post_buckling; its runs go to $CNTQC_CACHE/bench/PREFIX), `title`, and `plot_from`
+(the strain from which the curves are drawn, default 0.05).
 """
 
 from __future__ import annotations
@@ -120,6 +129,32 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
     }
 
 
+REFERENCE_COLUMNS = ["max_abs_rel_error", "worst_load", "loads_compared", "loads_missing"]
+
+
+def against_reference(steps: dict[str, list[dict]], reference: str) -> tuple[list[dict], dict]:
+    """Each case's energy at every load (> 0) that it and `reference` both converged, relative
+    to the reference's: the long rows (case, load, energy_ev, reference_energy_ev, rel_error)
+    and per case the largest |rel_error|, its load, the number of loads compared and the
+    reference's converged loads the case lacks."""
+    ref = {round(float(r["load"]), 10): float(r["energy_ev"]) for r in steps[reference]}
+    ref = {k: v for k, v in ref.items() if k > 0 and v > 0}
+    long, summary = [], {}
+    for name, rows in steps.items():
+        own = {round(float(r["load"]), 10): float(r["energy_ev"]) for r in rows}
+        worst, at = 0.0, None
+        for load in sorted(set(own) & set(ref)):
+            e = own[load] / ref[load] - 1
+            long.append({"case": name, "load": load, "energy_ev": own[load],
+                         "reference_energy_ev": ref[load], "rel_error": e})
+            if at is None or abs(e) > abs(worst):
+                worst, at = e, load
+        summary[name] = {"max_abs_rel_error": abs(worst) if at is not None else None,
+                         "worst_load": at, "loads_compared": len(set(own) & set(ref)),
+                         "loads_missing": len(set(ref) - set(own))}
+    return long, summary
+
+
 def extrapolate(h: list[float], e: list[float]) -> dict | None:
     """E(h) = E0 + c h^p by least squares (p on a grid from 0.5 to 12, E0 and c linear): the
     h -> 0 limit of a uniformly refined sequence (at least three spans)."""
@@ -185,9 +220,13 @@ def run_cases(todo: dict[str, dict], runs: Path, binary: Path, threads: int, job
 
 
 def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Path,
-         fit: dict | None = None, uniform: set[str] = frozenset()) -> None:
+         fit: dict | None = None, uniform: set[str] = frozenset(), *,
+         errors: list[dict] | None = None, plot_from: float = 0.05,
+         title: str = "Fig. 4 DWCNT after buckling: energy against resolution (local vdW, graded ends)",
+         reference: str | None = None) -> None:
     """Energy against strain per case; energy at the post-buckling strain against DOFs (filled:
-    the cases in `uniform`)."""
+    the cases in `uniform`), or with `errors` (rows of `against_reference`) each case's
+    relative error against the reference per load, with the 1 % band."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,14 +234,33 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
     for name, pts in curves.items():
-        late = [(x, y) for x, y in pts if x >= 0.05]  # buckling and after (all meshes agree before)
+        late = [(x, y) for x, y in pts if x >= plot_from - 1e-12]  # buckling and after
         if late:
             x, y = zip(*late)
             a.plot([100 * v for v in x], y, "-", lw=1.0, label=name)
-    a.set_xlabel("compressive strain (%), from 5 %")
+    a.set_xlabel(f"compressive strain (%), from {100 * plot_from:g} %")
     a.set_ylabel("energy (eV)")
     a.legend(fontsize=7)
     a.grid(alpha=0.3)
+    if errors is not None:
+        for i, name in enumerate(curves):
+            pts = [(e["load"], e["rel_error"]) for e in errors if e["case"] == name]
+            if name != reference and pts:
+                x, y = zip(*pts)
+                b.plot([100 * v for v in x], [100 * v for v in y], "o-", ms=3, lw=1.0,
+                       color=f"C{i % 10}", label=name)
+        b.axhspan(-1, 1, color="0.85", zorder=0, label="within 1 %")
+        b.axhline(0, color="k", lw=0.6)
+        b.set_xlabel("compressive strain (%)")
+        b.set_ylabel(f"energy against {reference} (%)")
+        b.set_yscale("symlog", linthresh=1.0)
+        b.legend(fontsize=7)
+        b.grid(alpha=0.3, which="both")
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        M.savefig_atomic(fig, out)
+        plt.close(fig)
+        return
     for r in [r for r in rows if r["energy_post_ev"] is not None]:
         filled = r["case"] in uniform
         b.plot(r["dofs"], r["energy_post_ev"], "o" if filled else "s", ms=6,
@@ -218,8 +276,7 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.2f} % (eV)")
     b.set_title("filled: uniform refinement; open: one direction or quadrature", fontsize=9)
     b.grid(alpha=0.3, which="both")
-    fig.suptitle("Fig. 4 DWCNT after buckling: energy against resolution (local vdW, graded ends)",
-                 fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     M.savefig_atomic(fig, out)
     plt.close(fig)
@@ -237,7 +294,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=REPO / "bench")
     cache = Path(os.environ.get("CNTQC_CACHE", Path.home() / ".cache" / "cntqc"))
-    ap.add_argument("--runs", type=Path, default=cache / "bench" / "post")
+    ap.add_argument("--runs", type=Path, default=None,
+                    help="run directories (default $CNTQC_CACHE/bench/post, or "
+                         "$CNTQC_CACHE/bench/PREFIX for a config with a prefix)")
     ap.add_argument("--binary", type=Path,
                     default=Path(os.environ.get("CARGO_TARGET_DIR", cache / "target"))
                     / "release" / "cntqc")
@@ -245,12 +304,19 @@ def main(argv=None) -> int:
     if not a.binary.is_file():
         raise SystemExit(f"error: {a.binary} not found; run `make build` (or pass --binary)")
     cfg = json.loads(a.config.read_text())
+    prefix = cfg.get("prefix", "post_buckling")
+    if a.runs is None:
+        a.runs = cache / "bench" / ("post" if prefix == "post_buckling" else prefix)
     todo = scenes(cfg)
+    reference = cfg.get("reference")
+    if reference is not None and reference not in todo:
+        raise SystemExit(f"error: {a.config}: reference {reference!r} is not a case; "
+                         f"cases: {sorted(todo)}")
     if a.cases:
         unknown = sorted(set(a.cases) - set(todo))
         if unknown:
             raise SystemExit(f"error: {a.config}: no case {unknown}; cases: {sorted(todo)}")
-        todo = {k: v for k, v in todo.items() if k in a.cases}
+        todo = {k: v for k, v in todo.items() if k in a.cases or k == reference}
     times = run_cases(todo, a.runs, a.binary, a.threads, a.jobs)
     if a.strain is None:
         a.strain = cfg.get("strain")
@@ -274,22 +340,38 @@ def main(argv=None) -> int:
     for r in rows:
         r["error_vs_limit"] = (r["energy_post_ev"] / fit["energy_limit_ev"] - 1
                                if fit and r["energy_post_ev"] is not None else None)
+    errors = None
+    columns = COLUMNS + ["error_vs_limit"]
+    if reference is not None:
+        errors, per_case = against_reference(steps, reference)
+        for r in rows:
+            r.update(per_case[r["case"]])
+        columns += REFERENCE_COLUMNS
+        long = io.StringIO()
+        lw = csv.DictWriter(long, fieldnames=list(errors[0]) if errors else ["case"],
+                            lineterminator="\n")
+        lw.writeheader()
+        for e in errors:
+            lw.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in e.items()})
+        write_text_atomic(a.out / f"{prefix}_steps.csv", long.getvalue())
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS + ["error_vs_limit"], lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     if fit:
-        write_text_atomic(a.out / "post_buckling_limit.json", json.dumps(
+        write_text_atomic(a.out / f"{prefix}_limit.json", json.dumps(
             {**fit, "post_strain": rows[0]["post_strain"],
              "definition": "E(h) = E0 + c h^p through the three finest uniform cases; "
                            "error_vs_limit = E / E0 - 1"}, indent=2) + "\n")
         print(f"limit h -> 0: E0 = {fit['energy_limit_ev']:.2f} eV, order p = {fit['order']:.2f}, "
               f"rms residual {fit['rms_residual_ev']:.3f} eV over spans {fit['spans_a']}")
-    write_text_atomic(a.out / "post_buckling.csv", buf.getvalue())
-    plot(rows, curves, a.out / "post_buckling.png", fit, flagged)
+    write_text_atomic(a.out / f"{prefix}.csv", buf.getvalue())
+    plot(rows, curves, a.out / f"{prefix}.png", fit, flagged, errors=errors,
+         plot_from=cfg.get("plot_from", 0.05), reference=reference,
+         **({"title": cfg["title"]} if "title" in cfg else {}))
     print(buf.getvalue())
-    print(f"wrote {a.out / 'post_buckling.csv'} and {a.out / 'post_buckling.png'}")
+    print(f"wrote {a.out / (prefix + '.csv')} and {a.out / (prefix + '.png')}")
     return 0
 
 

@@ -74,3 +74,44 @@ def test_the_limit_of_a_known_power_law_is_recovered():
     assert fit["energy_limit_ev"] == pytest.approx(200.0, abs=0.05)
     assert fit["order"] == pytest.approx(2.4, abs=0.02)
     assert pb.extrapolate([2.0, 1.0], [1.0, 2.0]) is None
+
+
+def test_the_piece_config_changes_one_thing_per_case_from_the_34nm_setting():
+    pb = _load()
+    cfg = json.loads((REPO / "bench" / "post_buckling_mwcnt10.json").read_text())
+    sc = pb.scenes(cfg)
+    assert cfg["reference"] in sc
+    scene34 = json.loads((REPO / "scenes" / "mwcnt10_compression.json").read_text())
+    quick = sc["span6_tol1e-3"]
+    # The 34 nm scene's setting, on the piece.
+    for key in ("span_a", "end_span_a", "end_zone_a", "quadrature"):
+        assert quick["mesh"][key] == scene34["mesh"][key]
+    assert quick["vdw"]["model"] == scene34["vdw"]["model"] == "local"
+    assert quick["solver"]["gradient_rms_tolerance_ev_per_a"] == (
+        scene34["solver"]["gradient_rms_tolerance_ev_per_a"])
+    assert quick["solver"]["preconditioner"] == scene34["solver"]["preconditioner"]
+    ref = sc["reference"]
+    assert ref["vdw"]["model"] == "exact" and ref["vdw"]["quadrature"] == [3, 3]
+    assert ref["mesh"]["span_a"] == 2.5 and ref["mesh"]["end_span_a"] == 0.5
+    assert ref["solver"]["gradient_rms_tolerance_ev_per_a"] == 1e-4
+    for s in sc.values():
+        assert s["loading"] == {"kind": "compression", "max_strain": 0.04, "steps": 16}
+        assert s["walls"] == scene34["walls"] and s["length_a"] == 60.0
+
+
+def test_each_case_is_compared_with_the_reference_where_both_converged():
+    pb = _load()
+    steps = {
+        "ref": [{"load": "0", "energy_ev": "0"}, {"load": "0.01", "energy_ev": "10"},
+                {"load": "0.02", "energy_ev": "40"}, {"load": "0.03", "energy_ev": "50"}],
+        "a": [{"load": "0", "energy_ev": "0"}, {"load": "0.01", "energy_ev": "10.1"},
+              {"load": "0.02", "energy_ev": "38"}],
+    }
+    long, summary = pb.against_reference(steps, "ref")
+    a = [r for r in long if r["case"] == "a"]
+    # The unloaded state (zero energy) is not compared; 0.03 is missing from a.
+    assert [r["load"] for r in a] == [0.01, 0.02]
+    assert a[0]["rel_error"] == pytest.approx(0.01) and a[1]["rel_error"] == pytest.approx(-0.05)
+    assert summary["a"] == {"max_abs_rel_error": pytest.approx(0.05), "worst_load": 0.02,
+                            "loads_compared": 2, "loads_missing": 1}
+    assert summary["ref"]["max_abs_rel_error"] == 0.0 and summary["ref"]["loads_missing"] == 0
