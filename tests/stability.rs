@@ -102,3 +102,50 @@ fn with_the_check_the_buckling_strain_does_not_depend_on_the_imperfection() {
     assert!(lp.energy.total() > ls.energy.total() + 0.1);
     assert!(plain.run.records.iter().all(|s| s.escapes == 0));
 }
+
+/// The free relaxation never searches for unstable modes, whatever `solver.escape` says
+/// (`Scene::relax_options`): the homogenised vdW energy has no corrugation, so the walls of a
+/// free tube slide and turn against each other at no cost, and a search finds those neutral
+/// modes with values near zero of either sign and walks along them. On the 6 nm 10-wall
+/// piece (6 A spans, 1 A ends, the setting of the 34 nm scene) that telescoped the walls by
+/// about 0.7 A and raised every later energy by 2.5 % (make bench-post-piece). With the check
+/// asked for, the relaxed state is the one without it, to the last bit.
+#[test]
+fn the_free_relaxation_does_not_search_for_unstable_modes() {
+    use cntqc::shell::loading::relax_free;
+    use cntqc::shell::{PreconditionerKind, VdwModel};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/mwcnt10_piece_compression.json");
+    let mut s = Scene::load(&path).unwrap();
+    s.mesh.span_a = 6.0;
+    s.mesh.end_span_a = Some(1.0);
+    s.mesh.end_zone_a = Some(15.0);
+    s.vdw.as_mut().unwrap().model = VdwModel::Local;
+    s.solver.preconditioner = PreconditionerKind::Shell;
+    let (tube, x0) = common::scene_tube(&s);
+    let relax = |s: &Scene| {
+        let (mut x, mut state) = (x0.clone(), tube.state().unwrap());
+        let r = relax_free(&tube, &mut state, &mut x, &s.relax_options()).unwrap();
+        (r, x)
+    };
+    let (plain_report, plain) = relax(&s);
+    s.solver.escape = Some(EscapeOptions {
+        at_convergence: true,
+        ..EscapeOptions::default()
+    });
+    let (checked_report, checked) = relax(&s);
+    let moved = plain
+        .iter()
+        .zip(&checked)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "relaxation with the check asked for: {} escapes, DOFs {moved:e} A from the plain one",
+        checked_report.escapes
+    );
+    assert_eq!(checked_report.escapes, 0);
+    assert_eq!(checked_report.evaluations, plain_report.evaluations);
+    assert!(plain
+        .iter()
+        .zip(&checked)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+}

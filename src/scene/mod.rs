@@ -1121,6 +1121,14 @@ impl Scene {
         Some(AxialGrading::from_lengths(self.mesh.span_a, end, zone))
     }
 
+    /// The options of the free relaxation. It never searches for unstable modes
+    /// (`solver.escape` applies to the load steps only): the homogenised vdW energy has no
+    /// corrugation, so a free tube's walls slide and turn against each other at no cost,
+    /// and the searches find those neutral modes with values near zero of either sign
+    /// (-2e-4 and -1.2e-3 on the 6 nm 10-wall piece, against the threshold 1e-3) and walk
+    /// along them: the walls telescoped by 0.66-0.69 A, the grip-to-grip length of the
+    /// reference state grew from 60.34 to 61.0 A, and every energy of the loading after it
+    /// rose by 2.5 % (make bench-post-piece before the change; tests/stability.rs).
     pub fn relax_options(&self) -> RelaxOptions {
         RelaxOptions {
             max_iterations: self.solver.max_iterations,
@@ -1129,7 +1137,7 @@ impl Scene {
             preconditioner: self.solver.preconditioner,
             refresh_preconditioner_after: self.solver.refresh_preconditioner_after,
             preconditioner_stress: self.solver.preconditioner_stress,
-            escape: self.solver.escape.clone(),
+            escape: None,
             ..RelaxOptions::default()
         }
     }
@@ -1138,6 +1146,7 @@ impl Scene {
         crate::shell::loading::StepOptions {
             relax: RelaxOptions {
                 gradient_rms_tolerance_ev_per_a: self.solver.gradient_rms_tolerance_ev_per_a,
+                escape: self.solver.escape.clone(),
                 ..self.relax_options()
             },
             max_halvings: self.solver.max_halvings,
