@@ -233,11 +233,11 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
-    for name, pts in curves.items():
+    for i, (name, pts) in enumerate(curves.items()):
         late = [(x, y) for x, y in pts if x >= plot_from - 1e-12]  # buckling and after
         if late:
             x, y = zip(*late)
-            a.plot([100 * v for v in x], y, "-", lw=1.0, label=name)
+            a.plot([100 * v for v in x], y, "-", lw=1.0, color=f"C{i % 10}", label=name)
     a.set_xlabel(f"compressive strain (%), from {100 * plot_from:g} %")
     a.set_ylabel("energy (eV)")
     a.legend(fontsize=7)

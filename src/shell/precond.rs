@@ -146,9 +146,8 @@ struct Spring {
 struct NodePattern {
     start: Vec<usize>,
     nbr: Vec<usize>,
-    /// The number of nodes and springs it was built for (a cheap check that a reused
-    /// pattern belongs to the tube).
-    key: (usize, usize),
+    /// What it was built from ([`NodePattern::key`]): a reused pattern must match it.
+    key: u64,
 }
 
 impl NodePattern {
@@ -197,8 +196,25 @@ impl NodePattern {
         Self {
             start,
             nbr,
-            key: (nodes, springs.len()),
+            key: Self::key(tube, springs),
         }
+    }
+
+    /// A hash of what the pattern is made of: every wall's element nodes and every spring's
+    /// nodes (a few milliseconds on the 34 nm tube, against 0.4 s for the pattern).
+    fn key(tube: &Tube, springs: &[Spring]) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        node_count(tube).hash(&mut h);
+        for wall in tube.walls() {
+            for el in wall.elements() {
+                el.nodes.hash(&mut h);
+            }
+        }
+        for s in springs {
+            (s.own, s.other).hash(&mut h);
+        }
+        h.finish()
     }
 
     fn position(&self, i: usize, j: usize) -> usize {
@@ -535,7 +551,7 @@ impl ShellPreconditioner {
         let wall_dofs: Vec<Vec<f64>> = (0..walls.len()).map(|i| tube.wall_dofs(i, x)).collect();
         let springs = Self::springs(tube, &wall_dofs)?;
         let pattern = pattern
-            .filter(|p| p.key == (nodes, springs.len()))
+            .filter(|p| p.key == NodePattern::key(tube, &springs))
             .unwrap_or_else(|| std::sync::Arc::new(NodePattern::new(tube, &springs)));
         let mut blocks = NodeBlocks::zeros(pattern.clone());
         let mut geometric = with_stress.then(|| NodeBlocks::zeros(pattern));
