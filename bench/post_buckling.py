@@ -143,14 +143,15 @@ def against_reference(steps: dict[str, list[dict]], reference: str) -> tuple[lis
     for name, rows in steps.items():
         own = {round(float(r["load"]), 10): float(r["energy_ev"]) for r in rows}
         worst, at = 0.0, None
-        for load in sorted(set(own) & set(ref)):
+        common = set(own) & set(ref)
+        for load in sorted(common):
             e = own[load] / ref[load] - 1
             long.append({"case": name, "load": load, "energy_ev": own[load],
                          "reference_energy_ev": ref[load], "rel_error": e})
             if at is None or abs(e) > abs(worst):
                 worst, at = e, load
         summary[name] = {"max_abs_rel_error": abs(worst) if at is not None else None,
-                         "worst_load": at, "loads_compared": len(set(own) & set(ref)),
+                         "worst_load": at, "loads_compared": len(common),
                          "loads_missing": len(set(ref) - set(own))}
     return long, summary
 
@@ -255,26 +256,22 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
         b.set_ylabel(f"energy against {reference} (%)")
         b.set_yscale("symlog", linthresh=1.0)
         b.legend(fontsize=7)
-        b.grid(alpha=0.3, which="both")
-        fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        M.savefig_atomic(fig, out)
-        plt.close(fig)
-        return
-    for r in [r for r in rows if r["energy_post_ev"] is not None]:
-        filled = r["case"] in uniform
-        b.plot(r["dofs"], r["energy_post_ev"], "o" if filled else "s", ms=6,
-               mfc="C0" if filled else "none", mec="C0")
-        b.annotate(r["case"], (r["dofs"], r["energy_post_ev"]), fontsize=7,
-                   xytext=(4, 3), textcoords="offset points")
-    if fit:
-        b.axhline(fit["energy_limit_ev"], color="k", ls="--", lw=0.8,
-                  label=f"h -> 0 limit {fit['energy_limit_ev']:.1f} eV (order {fit['order']:.1f})")
-        b.legend(fontsize=8)
-    b.set_xscale("log")
-    b.set_xlabel("degrees of freedom")
-    b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.2f} % (eV)")
-    b.set_title("filled: uniform refinement; open: one direction or quadrature", fontsize=9)
+    else:
+        for r in [r for r in rows if r["energy_post_ev"] is not None]:
+            filled = r["case"] in uniform
+            b.plot(r["dofs"], r["energy_post_ev"], "o" if filled else "s", ms=6,
+                   mfc="C0" if filled else "none", mec="C0")
+            b.annotate(r["case"], (r["dofs"], r["energy_post_ev"]), fontsize=7,
+                       xytext=(4, 3), textcoords="offset points")
+        if fit:
+            b.axhline(fit["energy_limit_ev"], color="k", ls="--", lw=0.8,
+                      label=f"h -> 0 limit {fit['energy_limit_ev']:.1f} eV "
+                            f"(order {fit['order']:.1f})")
+            b.legend(fontsize=8)
+        b.set_xscale("log")
+        b.set_xlabel("degrees of freedom")
+        b.set_ylabel(f"energy at {100 * rows[0]['post_strain']:.2f} % (eV)")
+        b.set_title("filled: uniform refinement; open: one direction or quadrature", fontsize=9)
     b.grid(alpha=0.3, which="both")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()

@@ -433,8 +433,7 @@ impl ShellPreconditioner {
             )));
         }
         let t0 = std::time::Instant::now();
-        let n = tube.dof_count();
-        let nodes = tube.period_offset().unwrap_or(n) / 3;
+        let (n, nodes) = (tube.dof_count(), node_count(tube));
         let Assembled {
             blocks,
             geometric,
