@@ -89,6 +89,10 @@ fn run_writes_tables_plot_provenance_and_morphologies() {
         "step,load,wall,amplitude_a,rms_deviation_a,smooth_amplitude_a,periodic_amplitude_a,wave_number,axial_wavelength_a,helicity"
     );
     assert_eq!(morph.lines().count(), 1 + 4 * 2);
+    assert!(
+        !header.contains(&"energy_vdw_audit_ev"),
+        "no audit column without an audit"
+    );
     let rows: Vec<Vec<String>> = csv
         .lines()
         .skip(1)
@@ -288,4 +292,60 @@ fn an_interrupted_run_leaves_its_steps_so_far_in_the_staging_directory() {
         previous = Some(step);
     }
     assert!(partial.join("morphology.csv").is_file());
+}
+
+#[test]
+fn an_audit_adds_its_column_and_summary_line() {
+    let dir = TempDir::new("cli-run-audit");
+    let scene = TINY
+        .replace(
+            r#""vdw": { "quadrature": [2, 2] }"#,
+            r#""vdw": { "model": "local", "audit": { "model": "exact", "quadrature": [3, 3], "relax": true } }"#,
+        )
+        .replace(r#""vtu_every": 2"#, r#""vtu_every": 0"#);
+    assert!(scene.contains("audit"));
+    let out = run_quietly(&dir, "audit.json", &scene);
+    let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let at = |c: &str| header.iter().position(|h| *h == c).unwrap();
+    assert_eq!(at("energy_vdw_audit_ev"), at("energy_vdw_ev") + 1);
+    assert_eq!(at("energy_audit_relaxed_ev"), at("energy_vdw_ev") + 2);
+    assert_eq!(at("audit_evaluations"), header.len() - 1);
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [
+                "energy_vdw_ev",
+                "energy_vdw_audit_ev",
+                "energy_ev",
+                "energy_audit_relaxed_ev",
+            ]
+            .iter()
+            .map(|c| f[at(c)].parse().unwrap())
+            .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 4);
+    assert_eq!(rows[0][1], 0.0, "the relaxed state is the audit's zero");
+    assert!(
+        rows[1..].iter().all(|r| r[1] != r[0] && r[1] < 0.0),
+        "the exact model's vdW energy, not the local one's: {rows:?}"
+    );
+    assert!(
+        rows[1..]
+            .iter()
+            .all(|r| r[3] != r[2] && (r[3] / r[2] - 1.0).abs() < 0.02),
+        "the exact model minimised from each state: {rows:?}"
+    );
+    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    assert!(
+        summary.contains("vdW audit (energy_vdw_audit_ev)"),
+        "{summary}"
+    );
+    assert!(
+        summary.contains("vdW audit (energy_audit_relaxed_ev)"),
+        "{summary}"
+    );
 }

@@ -195,6 +195,26 @@ fn bad_scenes_name_the_file_and_the_field() {
         ),
         (
             "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"audit\": {\"quadrature\": [0, 3]}}",
+            &["`vdw.audit.quadrature`", "1 to 16"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"audit\": {\"sample_spacing_a\": 0.05}}",
+            &["`vdw.audit.sample_spacing_a` = 0.05", "0.5-1.5 A"],
+        ),
+        (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"audit\": {\"model\": \"fast\"}}",
+            &["vdw.audit.model", "unknown variant `fast`"],
+        ),
+        (
+            "\"loading\": { \"kind\": \"compression\", \"max_strain\": 0.01",
+            "\"vdw\": {\"audit\": {\"relax\": true}}, \"loading\": { \"kind\": \"four_point_bending\", \"support_span_a\": 16.0, \"load_span_a\": 8.0, \"max_deflection_a\": 1.0",
+            &["`vdw.audit.relax` = true", "rollers are not in the audit tube"],
+        ),
+        (
+            "\"length_a\": 20.0",
             "\"length_a\": 20.0, \"imperfection\": {\"amplitude_a\": -0.1}",
             &["`imperfection.amplitude_a`"],
         ),

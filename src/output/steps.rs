@@ -13,15 +13,20 @@ use polars::prelude::*;
 
 use super::OutputError;
 use crate::morphology::{Morphology, WallMorphology};
+use crate::scene::audit::AuditValue;
 use crate::shell::loading::StepRecord;
 use crate::shell::loads::LoadKind;
 use crate::units::{NN_NM_PER_EV, NN_PER_EV_PER_A};
 
-/// The records as a DataFrame (energies relative to the relaxed unloaded state).
+/// The records as a DataFrame (energies relative to the relaxed unloaded state). With a
+/// vdW audit (one value per record, [`crate::scene::audit`]), `energy_vdw_audit_ev` follows
+/// `energy_vdw_ev`, then `energy_audit_relaxed_ev` if the audit relaxes, and
+/// `audit_evaluations` comes last.
 pub fn frame(
     kind: LoadKind,
     records: &[StepRecord],
     morphology: &[Morphology],
+    audit: Option<&[AuditValue]>,
 ) -> Result<DataFrame, OutputError> {
     let (si_name, si_factor) = match kind {
         LoadKind::Compression => ("reaction_nn", NN_PER_EV_PER_A),
@@ -34,60 +39,84 @@ pub fn frame(
     let col_u = |name: &str, f: &dyn Fn(&StepRecord) -> u64| {
         Column::new(name.into(), records.iter().map(f).collect::<Vec<u64>>())
     };
-    let df = DataFrame::new(
-        records.len(),
-        vec![
-            col_u("step", &|r| r.step as u64),
-            col_u("target_step", &|r| r.target_step as u64),
-            col_f("load", &|r| r.load),
-            col_f("energy_ev", &|r| r.energy.total()),
-            col_f("energy_intrawall_ev", &|r| r.energy.intrawall_ev),
-            col_f("energy_vdw_ev", &|r| r.energy.vdw_ev),
-            col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
-            col_f("energy_contact_ev", &|r| r.energy.contact_ev),
-            col_f("reaction", &|r| r.reaction),
-            col_f(si_name, &|r| r.reaction * si_factor),
-            col_f("reaction_bottom", &|r| r.reaction_bottom),
-            col_f("load_mid", &|r| r.mid_load),
-            col_u("iterations", &|r| r.iterations),
-            col_u("evaluations", &|r| r.evaluations as u64),
-            col_u("restarts", &|r| r.restarts as u64),
-            Column::new(
-                "converged".into(),
-                records.iter().map(|r| r.converged).collect::<Vec<bool>>(),
-            ),
-            Column::new(
-                "termination".into(),
-                records
-                    .iter()
-                    .map(|r| format!("{:?}", r.termination))
-                    .collect::<Vec<String>>(),
-            ),
-            col_f("gradient_rms_ev_per_a", &|r| r.gradient_rms_ev_per_a),
-            col_u("halvings", &|r| r.halvings as u64),
-            col_f("wall_time_s", &|r| r.wall_time_s),
-            col_f("preconditioner_s", &|r| r.preconditioner_s),
-            col_f("bridges_alive", &|r| r.bridges_alive),
-            col_u("resolves", &|r| r.resolves as u64),
-            col_u("escapes", &|r| r.escapes as u64),
-            col_f("lowest_curvature", &|r| r.lowest_curvature),
-            Column::new(
-                "phase".into(),
-                morphology
-                    .iter()
-                    .map(|m| m.phase.roman())
-                    .collect::<Vec<&str>>(),
-            ),
-            Column::new(
-                "ripple_amplitude_max_a".into(),
-                morphology
-                    .iter()
-                    .map(Morphology::max_ripple_a)
-                    .collect::<Vec<f64>>(),
-            ),
-        ],
-    )?;
-    Ok(df)
+    let mut columns = vec![
+        col_u("step", &|r| r.step as u64),
+        col_u("target_step", &|r| r.target_step as u64),
+        col_f("load", &|r| r.load),
+        col_f("energy_ev", &|r| r.energy.total()),
+        col_f("energy_intrawall_ev", &|r| r.energy.intrawall_ev),
+        col_f("energy_vdw_ev", &|r| r.energy.vdw_ev),
+        col_f("energy_bridge_ev", &|r| r.energy.bridge_ev),
+        col_f("energy_contact_ev", &|r| r.energy.contact_ev),
+        col_f("reaction", &|r| r.reaction),
+        col_f(si_name, &|r| r.reaction * si_factor),
+        col_f("reaction_bottom", &|r| r.reaction_bottom),
+        col_f("load_mid", &|r| r.mid_load),
+        col_u("iterations", &|r| r.iterations),
+        col_u("evaluations", &|r| r.evaluations as u64),
+        col_u("restarts", &|r| r.restarts as u64),
+        Column::new(
+            "converged".into(),
+            records.iter().map(|r| r.converged).collect::<Vec<bool>>(),
+        ),
+        Column::new(
+            "termination".into(),
+            records
+                .iter()
+                .map(|r| format!("{:?}", r.termination))
+                .collect::<Vec<String>>(),
+        ),
+        col_f("gradient_rms_ev_per_a", &|r| r.gradient_rms_ev_per_a),
+        col_u("halvings", &|r| r.halvings as u64),
+        col_f("wall_time_s", &|r| r.wall_time_s),
+        col_f("preconditioner_s", &|r| r.preconditioner_s),
+        col_f("bridges_alive", &|r| r.bridges_alive),
+        col_u("resolves", &|r| r.resolves as u64),
+        col_u("escapes", &|r| r.escapes as u64),
+        col_f("lowest_curvature", &|r| r.lowest_curvature),
+        Column::new(
+            "phase".into(),
+            morphology
+                .iter()
+                .map(|m| m.phase.roman())
+                .collect::<Vec<&str>>(),
+        ),
+        Column::new(
+            "ripple_amplitude_max_a".into(),
+            morphology
+                .iter()
+                .map(Morphology::max_ripple_a)
+                .collect::<Vec<f64>>(),
+        ),
+    ];
+    if let Some(audit) = audit {
+        let at = 1 + columns
+            .iter()
+            .position(|c| c.name() == "energy_vdw_ev")
+            .expect("the frame has energy_vdw_ev");
+        let values = |f: &dyn Fn(&AuditValue) -> f64| audit.iter().map(f).collect::<Vec<f64>>();
+        columns.insert(
+            at,
+            Column::new("energy_vdw_audit_ev".into(), values(&|a| a.vdw_ev)),
+        );
+        if audit.iter().any(|a| a.relaxed_ev.is_some()) {
+            columns.insert(
+                at + 1,
+                Column::new(
+                    "energy_audit_relaxed_ev".into(),
+                    values(&|a| a.relaxed_ev.unwrap_or(f64::NAN)),
+                ),
+            );
+        }
+        columns.push(Column::new(
+            "audit_evaluations".into(),
+            audit
+                .iter()
+                .map(|a| a.evaluations as u64)
+                .collect::<Vec<u64>>(),
+        ));
+    }
+    Ok(DataFrame::new(records.len(), columns)?)
 }
 
 /// The per-wall morphology of every recorded state, one row per (state, wall): `step`,
@@ -134,7 +163,6 @@ pub fn morphology_frame(
     Ok(df)
 }
 
-/// Write `steps.csv` and `steps.parquet` into `dir`.
 /// Write `steps.csv`, `steps.parquet`, `morphology.csv` and `morphology.parquet` into
 /// `dir`.
 pub fn write(
@@ -142,6 +170,7 @@ pub fn write(
     kind: LoadKind,
     records: &[StepRecord],
     morphology: &[Morphology],
+    audit: Option<&[AuditValue]>,
 ) -> Result<(), OutputError> {
     // Each file is written beside its final name and renamed into place, so that a run
     // stopped while it rewrites its tables (they are rewritten after every step) leaves the
@@ -151,7 +180,7 @@ pub fn write(
         cause,
     };
     for (stem, mut df) in [
-        ("steps", frame(kind, records, morphology)?),
+        ("steps", frame(kind, records, morphology, audit)?),
         ("morphology", morphology_frame(records, morphology)?),
     ] {
         for ext in ["csv", "parquet"] {

@@ -22,6 +22,7 @@
 //! with r_0 = d and k_r the plain curvature of the pulling energy at zero separation, and
 //! anything else a path to a bridge_params.json (relative to the scene file).
 
+pub mod audit;
 pub mod fits;
 pub mod run;
 
@@ -230,6 +231,33 @@ pub struct VdwSpec {
     /// span length, instead of `quadrature` points per span.
     #[serde(default)]
     pub sample_spacing_a: Option<f64>,
+    /// If given, every recorded state's vdW energy is evaluated a second time in this model
+    /// (`energy_vdw_audit_ev` in steps.csv): the error of the cheap model along the run's own
+    /// path, at one energy evaluation per state. Off by default.
+    #[serde(default)]
+    pub audit: Option<VdwAuditSpec>,
+}
+
+/// The vdW model an audit evaluates every recorded state in ([`VdwSpec::audit`]); the law,
+/// pairs and taper are the run's.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VdwAuditSpec {
+    #[serde(default = "default_vdw_model")]
+    pub model: VdwModel,
+    /// Gauss points per span, [around, along] (exact model).
+    #[serde(default = "default_vdw_quadrature")]
+    pub quadrature: [usize; 2],
+    /// Samples at most this far apart (A), as `vdw.sample_spacing_a` (exact model).
+    #[serde(default)]
+    pub sample_spacing_a: Option<f64>,
+    /// Also minimise the audit model from every recorded state (on the run's branch) and
+    /// record that energy ([`audit`]); costs a minimisation per state.
+    #[serde(default)]
+    pub relax: bool,
+    /// Stopping test of those minimisations (RMS gradient, eV/A); default the run's.
+    #[serde(default)]
+    pub gradient_rms_tolerance_ev_per_a: Option<f64>,
 }
 
 impl Default for VdwSpec {
@@ -245,6 +273,7 @@ impl Default for VdwSpec {
             model: default_vdw_model(),
             quadrature: default_vdw_quadrature(),
             sample_spacing_a: None,
+            audit: None,
         }
     }
 }
@@ -777,16 +806,29 @@ impl Scene {
             }
         };
         quadrature("mesh.quadrature", self.mesh.quadrature)?;
+        let spacing = |field: &str, s: Option<f64>| {
+            let Some(s) = s else { return Ok(()) };
+            positive(field, s)?;
+            if s < 0.1 {
+                return bad(
+                    field,
+                    s.to_string(),
+                    "below 0.1 A the vdW samples outnumber the atoms many times over; use 0.5-1.5 A",
+                );
+            }
+            Ok(())
+        };
         if let Some(v) = &self.vdw {
             quadrature("vdw.quadrature", v.quadrature)?;
-            if let Some(s) = v.sample_spacing_a {
-                positive("vdw.sample_spacing_a", s)?;
-                if s < 0.1 {
-                    return bad(
-                        "vdw.sample_spacing_a",
-                        s.to_string(),
-                        "below 0.1 A the vdW samples outnumber the atoms many times over; use 0.5-1.5 A",
-                    );
+            spacing("vdw.sample_spacing_a", v.sample_spacing_a)?;
+            if let Some(a) = &v.audit {
+                quadrature("vdw.audit.quadrature", a.quadrature)?;
+                spacing("vdw.audit.sample_spacing_a", a.sample_spacing_a)?;
+                if let Some(t) = a.gradient_rms_tolerance_ev_per_a {
+                    positive("vdw.audit.gradient_rms_tolerance_ev_per_a", t)?;
+                }
+                if let (true, Some(why)) = (a.relax, audit::relax_unsupported(self)) {
+                    return bad("vdw.audit.relax", "true".into(), why);
                 }
             }
             if let Some(eta) = v.eta_ev_a6 {
@@ -1193,6 +1235,27 @@ impl Scene {
             Some(b) => tube.with_bridges(b).map_err(|e| build_err(e.to_string())),
             None => Ok(tube),
         }
+    }
+
+    /// The tube of the vdW audit ([`VdwSpec::audit`]): the same walls, mesh (so the same
+    /// DOF layout) and bridges with the audit's vdW model; `None` without an audit.
+    pub fn build_audit(
+        &self,
+        rebo: &Rebo,
+        a0: f64,
+        path: &Path,
+    ) -> Result<Option<Tube>, SceneError> {
+        let Some(audit) = self.vdw.as_ref().and_then(|v| v.audit.clone()) else {
+            return Ok(None);
+        };
+        let mut scene = self.clone();
+        if let Some(v) = &mut scene.vdw {
+            v.model = audit.model;
+            v.quadrature = audit.quadrature;
+            v.sample_spacing_a = audit.sample_spacing_a;
+            v.audit = None;
+        }
+        scene.build(rebo, a0, path).map(Some)
     }
 
     /// The bridge settings of the scene with their law resolved (see the module docs).

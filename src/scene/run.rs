@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use super::audit::{AuditValue, VdwAudit};
 use super::fits::{first_drop, initial_rigidity, two_segments, TwoSegments};
 use super::{LoadingSpec, Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
@@ -35,6 +36,8 @@ pub enum RunError {
     Load(LoadError),
     #[error("morphology: {0}")]
     Morphology(crate::shell::ShellError),
+    #[error("vdW audit: {0}")]
+    Audit(String),
     #[error("the initial free relaxation did not converge ({0}); loosen solver.relax_tolerance_ev_per_a or raise solver.max_iterations")]
     NotRelaxed(String),
 }
@@ -59,6 +62,8 @@ pub enum Progress<'a> {
         dofs: &'a [f64],
         targets: usize,
         morphology: &'a Morphology,
+        /// The state's audit ([`super::audit`]); `None` without one.
+        audit: Option<AuditValue>,
     },
 }
 
@@ -163,6 +168,9 @@ pub struct SceneResult {
     pub run: LoadRun,
     /// The morphology of every recorded state, in the order of `run.records`.
     pub morphology: Vec<Morphology>,
+    /// The audit of every recorded state ([`super::audit`]), in the order of
+    /// `run.records`; `None` without an audit.
+    pub audit: Option<Vec<AuditValue>>,
     pub summary: Summary,
 }
 
@@ -329,6 +337,8 @@ pub fn run_scene(
     let seconds_per_evaluation = t1.elapsed().as_secs_f64() / reps as f64;
     let vdw_pairs = state.list_pairs();
     let relaxed_dofs = dofs.clone();
+    // The audit evaluates the relaxed state first: its energy is the audit's zero.
+    let mut audit = VdwAudit::new(scene, path, rebo, a0, &dofs)?;
     // Four-point bending: the rollers are laid around the relaxed tube.
     let tube = match &scene.loading {
         LoadingSpec::FourPointBending {
@@ -383,12 +393,14 @@ pub fn run_scene(
                 window,
                 &criteria,
             );
+            let audit = audit.as_mut().map(|a| a.evaluate(dofs, record.load));
             if let Ok(m) = &m {
                 observe(Progress::Step {
                     record,
                     dofs,
                     targets,
                     morphology: m,
+                    audit,
                 });
             }
             morphology.push(m);
@@ -399,6 +411,7 @@ pub fn run_scene(
         .into_iter()
         .collect::<Result<Vec<Morphology>, _>>()
         .map_err(RunError::Morphology)?;
+    let audit = audit.map(VdwAudit::finish).transpose()?;
     let steps = &run.records[1..];
     let seconds_per_step = if steps.is_empty() {
         0.0
@@ -464,6 +477,7 @@ pub fn run_scene(
         relaxed_dofs,
         run,
         morphology,
+        audit,
         summary,
     })
 }

@@ -8,6 +8,7 @@ use anyhow::{bail, Context};
 use cntqc::morphology::Morphology;
 use cntqc::output::{run_plot, steps, vtu};
 use cntqc::potential::{default_rebo_path, Rebo};
+use cntqc::scene::audit::AuditValue;
 use cntqc::scene::run::{run_scene, Progress, SceneResult};
 use cntqc::scene::Scene;
 use cntqc::shell::loading::StepRecord;
@@ -93,7 +94,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut tube_ref: Option<cntqc::shell::Tube> = None;
     // The step tables so far, rewritten in the staging directory after every step so that
     // an interrupted long run leaves its moments, curvatures and phases readable.
-    let mut so_far: (Vec<StepRecord>, Vec<Morphology>) = (Vec::new(), Vec::new());
+    let mut so_far: (Vec<StepRecord>, Vec<Morphology>, Vec<AuditValue>) =
+        (Vec::new(), Vec::new(), Vec::new());
     // A ticker for the phases that report nothing until they end (the free relaxation of
     // a big tube, a long post-buckling step): evaluations and time every 10 s.
     let ticking = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(!args.quiet));
@@ -139,11 +141,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             dofs,
             targets,
             morphology,
+            audit,
         } => {
             let width = 30;
             let done = r.target_step * width / targets.max(1);
             bar.line(&format!(
-                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} phase {} ripple {:.3} A {} it {} ev{} {:.1} s{}",
+                "[{}{}] {}/{} load {:.5e} E {:.4} eV F {:.4e} {} phase {} ripple {:.3} A {} it {} ev{} {:.1} s{}{}",
                 "#".repeat(done),
                 ".".repeat(width - done),
                 r.target_step,
@@ -164,13 +167,19 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                     String::new()
                 },
                 bar.started.elapsed().as_secs_f64(),
+                match audit {
+                    Some(a) if r.energy.total() != 0.0 => audit_note(r, &a),
+                    _ => String::new(),
+                },
                 if r.converged { "" } else { " NOT CONVERGED" }
             ));
             final_step = r.step;
             so_far.0.push(r.clone());
             so_far.1.push(morphology.clone());
+            so_far.2.extend(audit);
             if write_error.is_none() {
-                if let Err(e) = steps::write(&partial, kind, &so_far.0, &so_far.1) {
+                let audited = audit.is_some().then_some(so_far.2.as_slice());
+                if let Err(e) = steps::write(&partial, kind, &so_far.0, &so_far.1, audited) {
                     write_error = Some(anyhow::Error::from(e).context("writing the step tables"));
                 }
             }
@@ -212,7 +221,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     if every > 0 {
         vtu::write_pvd(&partial.join("morphology.pvd"), &pvd)?;
     }
-    steps::write(&partial, kind, &result.run.records, &result.morphology)?;
+    steps::write(
+        &partial,
+        kind,
+        &result.run.records,
+        &result.morphology,
+        result.audit.as_deref(),
+    )?;
     run_plot::write(
         &partial.join("steps.png"),
         &format!("{}: energy and reaction", scene.name),
@@ -422,6 +437,9 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         "phases (I uniform, II rippling, III Yoshimura; morphology.csv): {}\n",
         sequence.join(" -> ")
     ));
+    if let Some(audit) = &r.audit {
+        t.push_str(&audit_lines(&r.run.records, audit));
+    }
     match s.buckling_load {
         Some(b) => t.push_str(&format!(
             "buckling: the reaction first drops after load {b:.5e}\n"
@@ -434,5 +452,54 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
         s.seconds_per_step,
         1e3 * s.seconds_per_evaluation
     ));
+    t
+}
+
+/// The progress note of an audited state: how far the audit model's vdW energy of the state
+/// and (if it relaxes) its minimised energy lie from the run's energy, relative to it.
+fn audit_note(r: &StepRecord, a: &AuditValue) -> String {
+    let e = r.energy.total();
+    let mut note = format!(
+        " audit vdW {:+.3} %",
+        100.0 * (a.vdw_ev - r.energy.vdw_ev) / e
+    );
+    if let Some(relaxed) = a.relaxed_ev {
+        note.push_str(&format!(
+            ", relaxed {:+.3} % ({} ev)",
+            100.0 * (relaxed / e - 1.0),
+            a.evaluations
+        ));
+    }
+    note
+}
+
+/// The summary lines of a vdW audit: the largest change of the total energy if the run's
+/// vdW energy were the audit model's, and (if it relaxes) the largest deviation of the
+/// audit model's minimised energy, relative to the run's energy, over the converged loaded
+/// states.
+fn audit_lines(records: &[StepRecord], audit: &[AuditValue]) -> String {
+    let worst = |f: &dyn Fn(&StepRecord, &AuditValue) -> Option<f64>| {
+        records
+            .iter()
+            .zip(audit)
+            .filter(|(r, _)| r.converged && r.step > 0 && r.energy.total() != 0.0)
+            .filter_map(|(r, a)| f(r, a).map(|d| (r.load, d)))
+            .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()))
+    };
+    let same_state = worst(&|r, a| Some((a.vdw_ev - r.energy.vdw_ev) / r.energy.total()));
+    let Some((load, d)) = same_state else {
+        return "vdW audit: no converged loaded state\n".to_string();
+    };
+    let mut t = format!(
+        "vdW audit (energy_vdw_audit_ev): the audit model's vdW energy of each state moves the total by at most {:+.3} % (at load {load:.5e}; includes a term linear in the load from the models' different relaxed states)\n",
+        100.0 * d
+    );
+    if let Some((load, d)) = worst(&|r, a| a.relaxed_ev.map(|e| e / r.energy.total() - 1.0)) {
+        t.push_str(&format!(
+            "vdW audit (energy_audit_relaxed_ev): the audit model minimised from each state lies at most {:+.3} % from the run's energy (at load {load:.5e}), {} evaluations in all\n",
+            100.0 * d,
+            audit.iter().map(|a| a.evaluations).sum::<usize>()
+        ));
+    }
     t
 }

@@ -1,0 +1,203 @@
+//! The vdW audit of a run ([`super::VdwSpec::audit`]): every recorded state evaluated a
+//! second time in another vdW model (as a rule the exact double integral behind a run in the
+//! local model), so that a cheap run reports its model error along its own path.
+//!
+//! Two numbers per state:
+//! - `vdw_ev`: the audit model's vdW energy of the run's state, relative to the run's
+//!   relaxed state. One evaluation. Because the two models' relaxed states differ a little
+//!   (the gap, the free length), the audit model sees the run's relaxed state slightly
+//!   pre-stressed, and this difference carries a term linear in the load: on the 6 nm
+//!   10-wall piece about 1.1 % of the energy at 1 % strain, 0.5 % at 2 % (`README.md`).
+//! - `relaxed_ev` (with `relax`): the audit model's energy minimised from the run's state,
+//!   on the run's branch, relative to the audit model's own free relaxation, with the grips
+//!   at the same load measured from the audit model's own relaxed length: what a run in the
+//!   audit model would record at that load if it took the run's branch. The state handed to
+//!   it is the audit's relaxed state plus the run's displacement from its relaxed state.
+
+use std::path::Path;
+
+use super::run::RunError;
+use super::{LoadingSpec, Scene};
+use crate::potential::Rebo;
+use crate::shell::loading::{relax_free, solve_with_updates, LoadError};
+use crate::shell::loads::Load;
+use crate::shell::tube::TubeError;
+use crate::shell::{RelaxOptions, Termination, Tube, TubeObjective, TubeState};
+
+/// The audit of one recorded state.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AuditValue {
+    /// The audit model's vdW energy of the run's state, relative to the run's relaxed
+    /// state (eV).
+    pub vdw_ev: f64,
+    /// The audit model's total energy minimised from the run's state, relative to its own
+    /// relaxed state (eV); `None` without `relax` (NaN if that minimisation did not
+    /// converge).
+    pub relaxed_ev: Option<f64>,
+    /// Energy evaluations the audit spent on this state.
+    pub evaluations: usize,
+}
+
+/// What the relaxed audit keeps between states.
+struct Relaxed {
+    load: Load,
+    options: RelaxOptions,
+    /// The run's relaxed state and the audit model's.
+    run_zero: Vec<f64>,
+    zero: Vec<f64>,
+    /// The audit model's total energy at its relaxed state (eV).
+    zero_ev: f64,
+}
+
+/// The audit model's tube and state along a run.
+pub struct VdwAudit {
+    tube: Tube,
+    state: TubeState,
+    /// Its vdW energy at the run's relaxed state (eV).
+    zero_vdw_ev: f64,
+    relaxed: Option<Relaxed>,
+    values: Vec<AuditValue>,
+    /// The first evaluation that failed (the run goes on; [`VdwAudit::finish`] returns it).
+    error: Option<String>,
+}
+
+impl VdwAudit {
+    /// The audit of `scene` for a run whose relaxed state is `relaxed` (`None` without an
+    /// audit). With `relax`, the audit model is relaxed freely from it first.
+    pub fn new(
+        scene: &Scene,
+        path: &Path,
+        rebo: &Rebo,
+        a0: f64,
+        relaxed: &[f64],
+    ) -> Result<Option<Self>, RunError> {
+        let Some(spec) = scene.vdw.as_ref().and_then(|v| v.audit.clone()) else {
+            return Ok(None);
+        };
+        let tube = scene
+            .build_audit(rebo, a0, path)?
+            .expect("the scene has an audit");
+        let err = |e: TubeError| RunError::Audit(e.to_string());
+        let mut state = tube.state().map_err(err)?;
+        let zero_vdw_ev = tube.energy(relaxed, &mut state).map_err(err)?.vdw_ev;
+        let relaxed = if spec.relax {
+            let relax_err = |e: LoadError| RunError::Audit(format!("free relaxation: {e}"));
+            let mut zero = relaxed.to_vec();
+            let report = relax_free(&tube, &mut state, &mut zero, &scene.relax_options())
+                .map_err(relax_err)?;
+            if report.termination != Termination::Converged {
+                return Err(RunError::Audit(format!(
+                    "the audit model's free relaxation did not converge: {:?}",
+                    report.termination
+                )));
+            }
+            let zero_ev = tube.energy(&zero, &mut state).map_err(err)?.total();
+            let load = Load::new(
+                scene.loading.kind(),
+                &tube,
+                &zero,
+                scene.boundary.clamped_rows,
+            )
+            .map_err(|e| RunError::Audit(e.to_string()))?;
+            let mut options = scene.step_options().relax;
+            options.escape = None;
+            if let Some(tol) = spec.gradient_rms_tolerance_ev_per_a {
+                options.gradient_rms_tolerance_ev_per_a = tol;
+            }
+            Some(Relaxed {
+                load,
+                options,
+                run_zero: relaxed.to_vec(),
+                zero,
+                zero_ev,
+            })
+        } else {
+            None
+        };
+        Ok(Some(Self {
+            tube,
+            state,
+            zero_vdw_ev,
+            relaxed,
+            values: Vec::new(),
+            error: None,
+        }))
+    }
+
+    /// Audit the recorded state `dofs` at load `load`; the value is also kept. After a
+    /// failed evaluation the values are NaN and the error is kept for [`Self::finish`].
+    pub fn evaluate(&mut self, dofs: &[f64], load: f64) -> AuditValue {
+        let value = match self.audit(dofs, load) {
+            Ok(v) => v,
+            Err(e) => {
+                self.error.get_or_insert(e);
+                AuditValue {
+                    vdw_ev: f64::NAN,
+                    relaxed_ev: self.relaxed.as_ref().map(|_| f64::NAN),
+                    evaluations: 0,
+                }
+            }
+        };
+        self.values.push(value);
+        value
+    }
+
+    fn audit(&mut self, dofs: &[f64], load: f64) -> Result<AuditValue, String> {
+        let vdw_ev = self
+            .tube
+            .energy(dofs, &mut self.state)
+            .map_err(|e| e.to_string())?
+            .vdw_ev
+            - self.zero_vdw_ev;
+        let Some(r) = &self.relaxed else {
+            return Ok(AuditValue {
+                vdw_ev,
+                relaxed_ev: None,
+                evaluations: 1,
+            });
+        };
+        // The run's displacement from its relaxed state, applied to the audit's relaxed
+        // state, with the grips at the load of the audit's own relaxed length.
+        let mut x: Vec<f64> = dofs
+            .iter()
+            .zip(&r.run_zero)
+            .zip(&r.zero)
+            .map(|((d, d0), z)| z + (d - d0))
+            .collect();
+        r.load.place_grips(&mut x, load);
+        let mut obj = TubeObjective::new(&self.tube, std::mem::take(&mut self.state));
+        let outcome = solve_with_updates(&mut obj, &mut x, Some(r.load.fixed()), &r.options);
+        let evaluations = 1 + obj.evaluations;
+        self.state = obj.state;
+        let (report, _) = outcome.map_err(|e| format!("minimisation at load {load:.5e}: {e}"))?;
+        let relaxed_ev = if report.termination == Termination::Converged {
+            report.energy_ev - r.zero_ev
+        } else {
+            f64::NAN
+        };
+        Ok(AuditValue {
+            vdw_ev,
+            relaxed_ev: Some(relaxed_ev),
+            evaluations,
+        })
+    }
+
+    /// The values of every audited state, or the first error.
+    pub fn finish(self) -> Result<Vec<AuditValue>, RunError> {
+        match self.error {
+            Some(e) => Err(RunError::Audit(e)),
+            None => Ok(self.values),
+        }
+    }
+}
+
+/// Why a relaxed audit cannot be run for `scene`, if it cannot (four-point bending: the
+/// audit tube has no rollers).
+pub fn relax_unsupported(scene: &Scene) -> Option<&'static str> {
+    match scene.loading {
+        LoadingSpec::FourPointBending { .. } => {
+            Some("a relaxed audit needs the grips of compression, torsion or bending; four-point bending's rollers are not in the audit tube; set vdw.audit.relax to false")
+        }
+        _ => None,
+    }
+}
