@@ -31,7 +31,7 @@ SWEEP_DIR = $(basename $(SWEEP))
 SWEEP_JOBS ?= $(JOBS)
 
 .PHONY: setup venv build calibrate fit table run sweep sweep-plan test test-rust test-physics test-python \
-        fixtures bench bench-post bench-post-piece bench-rust validate stress fmt lint clean
+        fixtures bench bench-post bench-post-piece bench-post-audit bench-rust validate stress fmt lint clean
 
 setup: venv build
 
@@ -118,6 +118,12 @@ bench-post: setup
 # About 40 minutes on 2 cores (the reference, exact vdW on 2.5 A, takes most of it).
 bench-post-piece: setup
 	$(PY) bench/post_buckling.py --config bench/post_buckling_mwcnt10.json --jobs $(JOBS) --binary $(CNTQC)
+
+# Model error against branch on the same piece: four of its cases with a relaxed vdW audit (the
+# exact model minimised from every state of the local runs, the local one from the reference's):
+# bench/post_buckling_mwcnt10_audit{.csv,.png,_steps.csv}, about 40 minutes.
+bench-post-audit: setup
+	$(PY) bench/post_buckling.py --config bench/post_buckling_mwcnt10_audit.json --jobs $(JOBS) --binary $(CNTQC)
 
 # The stress suite: 1,250 seeded cases (1,000 solves) (perturbed starts, extreme compression, twist and
 # tension, bridges breaking, near-degenerate meshes, malformed scenes), each ending converged

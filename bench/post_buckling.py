@@ -33,7 +33,9 @@ issue 8's "within 1 % of the reference model at every converged step"): every ca
 compared with it at each load both converged, written to OUT/PREFIX_steps.csv (`case`, `load`,
 `energy_ev`, `reference_energy_ev`, `rel_error` = E / E_ref - 1) and summarised per case in
 the main table (`max_abs_rel_error`, `worst_load`, `loads_compared`, `loads_missing`: loads
-the reference converged and the case did not). Other config keys: `prefix` (output file stem,
+the reference converged and the case did not; with relaxed vdW audits in the runs also
+`audit_energy_ev`, `model_error`, `audit_rel_error` per load and `max_abs_model_error`,
+`max_abs_audit_rel_error` per case, bench/post_buckling_mwcnt10_audit.json). Other config keys: `prefix` (output file stem,
 default post_buckling; its runs go to $CNTQC_CACHE/bench/PREFIX), `title`, and `plot_from`
 (the strain from which the curves are drawn, default 0.05).
 """
@@ -130,29 +132,59 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
 
 
 REFERENCE_COLUMNS = ["max_abs_rel_error", "worst_load", "loads_compared", "loads_missing"]
+AUDIT_COLUMNS = ["max_abs_model_error", "max_abs_audit_rel_error"]
+
+
+def audit_energy(row: dict) -> float | None:
+    """The relaxed vdW audit's energy of a steps.csv row (`energy_audit_relaxed_ev`,
+    src/scene/audit.rs), or None without one (or where its minimisation did not converge)."""
+    v = row.get("energy_audit_relaxed_ev")
+    if v in (None, ""):
+        return None
+    v = float(v)
+    return v if v == v else None
 
 
 def against_reference(steps: dict[str, list[dict]], reference: str) -> tuple[list[dict], dict]:
     """Each case's energy at every load (> 0) that it and `reference` both converged, relative
     to the reference's: the long rows (case, load, energy_ev, reference_energy_ev, rel_error)
     and per case the largest |rel_error|, its load, the number of loads compared and the
-    reference's converged loads the case lacks."""
+    reference's converged loads the case lacks. If any case carries a relaxed vdW audit, the
+    long rows add `audit_energy_ev` (the audit model minimised from the case's state),
+    `model_error` = E / E_audit - 1 (the case's model error on its own branch) and
+    `audit_rel_error` = E_audit / E_ref - 1 (what is left: mesh and branch), and the summary
+    the largest |model_error| and |audit_rel_error| (None for a case without an audit)."""
     ref = {round(float(r["load"]), 10): float(r["energy_ev"]) for r in steps[reference]}
     ref = {k: v for k, v in ref.items() if k > 0 and v > 0}
+    audited = any(audit_energy(r) is not None for rows in steps.values() for r in rows)
     long, summary = [], {}
     for name, rows in steps.items():
         own = {round(float(r["load"]), 10): float(r["energy_ev"]) for r in rows}
+        audit = {round(float(r["load"]), 10): audit_energy(r) for r in rows}
         worst, at = 0.0, None
+        model, left = [], []
         common = set(own) & set(ref)
         for load in sorted(common):
             e = own[load] / ref[load] - 1
-            long.append({"case": name, "load": load, "energy_ev": own[load],
-                         "reference_energy_ev": ref[load], "rel_error": e})
+            row = {"case": name, "load": load, "energy_ev": own[load],
+                   "reference_energy_ev": ref[load], "rel_error": e}
+            if audited:
+                a = audit[load]
+                row.update({"audit_energy_ev": a,
+                            "model_error": own[load] / a - 1 if a else None,
+                            "audit_rel_error": a / ref[load] - 1 if a else None})
+                if a:
+                    model.append(abs(row["model_error"]))
+                    left.append(abs(row["audit_rel_error"]))
+            long.append(row)
             if at is None or abs(e) > abs(worst):
                 worst, at = e, load
         summary[name] = {"max_abs_rel_error": abs(worst) if at is not None else None,
                          "worst_load": at, "loads_compared": len(common),
                          "loads_missing": len(set(ref) - set(own))}
+        if audited:
+            summary[name].update({"max_abs_model_error": max(model) if model else None,
+                                  "max_abs_audit_rel_error": max(left) if left else None})
     return long, summary
 
 
@@ -250,6 +282,13 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
                 x, y = zip(*pts)
                 b.plot([100 * v for v in x], [100 * v for v in y], "o-", ms=3, lw=1.0,
                        color=f"C{i % 10}", label=name)
+            # With a relaxed audit: the audit model minimised on the case's branch.
+            pts = [(e["load"], e["audit_rel_error"]) for e in errors
+                   if e["case"] == name and e.get("audit_rel_error") is not None]
+            if name != reference and pts:
+                x, y = zip(*pts)
+                b.plot([100 * v for v in x], [100 * v for v in y], "x--", ms=4, lw=0.8,
+                       color=f"C{i % 10}", label=f"{name}: audit model on its branch")
         b.axhspan(-1, 1, color="0.85", zorder=0, label="within 1 %")
         b.axhline(0, color="k", lw=0.6)
         b.set_xlabel("compressive strain (%)")
@@ -344,6 +383,8 @@ def main(argv=None) -> int:
         for r in rows:
             r.update(per_case[r["case"]])
         columns += REFERENCE_COLUMNS
+        if errors and "model_error" in errors[0]:
+            columns += AUDIT_COLUMNS
         long = io.StringIO()
         lw = csv.DictWriter(long, fieldnames=list(errors[0]) if errors else ["case"],
                             lineterminator="\n")

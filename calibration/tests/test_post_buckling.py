@@ -115,3 +115,49 @@ def test_each_case_is_compared_with_the_reference_where_both_converged():
     assert summary["a"] == {"max_abs_rel_error": pytest.approx(0.05), "worst_load": 0.02,
                             "loads_compared": 2, "loads_missing": 1}
     assert summary["ref"]["max_abs_rel_error"] == 0.0 and summary["ref"]["loads_missing"] == 0
+
+
+def test_a_relaxed_audit_splits_the_error_into_model_and_the_rest():
+    pb = _load()
+    steps = {
+        "ref": [{"load": "0", "energy_ev": "0"}, {"load": "0.01", "energy_ev": "10"},
+                {"load": "0.02", "energy_ev": "40"}],
+        # The audit model on a's branch: 10.0 and 41 eV; one minimisation failed (nan).
+        "a": [{"load": "0", "energy_ev": "0", "energy_audit_relaxed_ev": "0"},
+              {"load": "0.01", "energy_ev": "10.1", "energy_audit_relaxed_ev": "10.0"},
+              {"load": "0.02", "energy_ev": "41.41", "energy_audit_relaxed_ev": "41"}],
+        "b": [{"load": "0", "energy_ev": "0"}, {"load": "0.01", "energy_ev": "10.2"},
+              {"load": "0.02", "energy_ev": "39"}],
+    }
+    long, summary = pb.against_reference(steps, "ref")
+    a = [r for r in long if r["case"] == "a"]
+    assert a[0]["model_error"] == pytest.approx(0.01) and a[0]["audit_rel_error"] == 0.0
+    assert a[1]["model_error"] == pytest.approx(0.01)
+    assert a[1]["audit_rel_error"] == pytest.approx(0.025)
+    assert a[1]["rel_error"] == pytest.approx(0.03525)
+    assert summary["a"]["max_abs_model_error"] == pytest.approx(0.01)
+    assert summary["a"]["max_abs_audit_rel_error"] == pytest.approx(0.025)
+    # A case without an audit keeps its comparison; its audit columns are empty.
+    assert summary["b"]["max_abs_model_error"] is None
+    assert all(r["model_error"] is None for r in long if r["case"] == "b")
+    steps["a"][2]["energy_audit_relaxed_ev"] = "nan"
+    _, summary = pb.against_reference(steps, "ref")
+    assert summary["a"]["max_abs_audit_rel_error"] == 0.0
+    # Without any audit the rows and the summary are those of the plain comparison.
+    del steps["a"]
+    long, summary = pb.against_reference(steps, "ref")
+    assert "model_error" not in long[0] and "max_abs_model_error" not in summary["b"]
+
+
+def test_the_audit_config_audits_piece_cases_in_the_other_model():
+    pb = _load()
+    audit = pb.scenes(json.loads((REPO / "bench" / "post_buckling_mwcnt10_audit.json").read_text()))
+    piece = pb.scenes(json.loads((REPO / "bench" / "post_buckling_mwcnt10.json").read_text()))
+    for name, s in audit.items():
+        a = s["vdw"].pop("audit")
+        # The same run as the piece study's case of that name, audited in the other model.
+        p = piece[name]
+        p.pop("name"), s.pop("name")
+        assert s == p, name
+        assert a["relax"] and a["gradient_rms_tolerance_ev_per_a"] == 1e-4
+        assert a["model"] == ("local" if s["vdw"]["model"] == "exact" else "exact")
