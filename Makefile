@@ -31,7 +31,7 @@ SWEEP_DIR = $(basename $(SWEEP))
 SWEEP_JOBS ?= $(JOBS)
 
 .PHONY: setup venv build calibrate fit table run sweep sweep-plan test test-rust test-physics test-python \
-        fixtures bench bench-post bench-post-piece bench-post-audit bench-rust validate stress fmt lint clean
+        fixtures bench bench-post bench-post-piece bench-post-audit bench-escape bench-rust validate stress fmt lint clean
 
 setup: venv build
 
@@ -124,6 +124,11 @@ bench-post-piece: setup
 # bench/post_buckling_mwcnt10_audit{.csv,.png,_steps.csv}, about 40 minutes.
 bench-post-audit: setup
 	$(PY) bench/post_buckling.py --config bench/post_buckling_mwcnt10_audit.json --jobs $(JOBS) --binary $(CNTQC)
+
+# The escape (solver.escape) on the Fig. 4 DWCNT: searches at rebuilds and the stability check
+# against none (README, unstable modes): bench/escape_dwcnt{.csv,.png}, about 3 minutes.
+bench-escape: setup
+	$(PY) bench/post_buckling.py --config bench/escape_dwcnt.json --jobs $(JOBS) --binary $(CNTQC)
 
 # The stress suite: 1,250 seeded cases (1,000 solves) (perturbed starts, extreme compression, twist and
 # tension, bridges breaking, near-degenerate meshes, malformed scenes), each ending converged

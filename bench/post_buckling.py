@@ -23,8 +23,9 @@ Columns: `case`, `span_a`, `columns` (around, per wall), `axial_spans`, `quadrat
 `buckling_strain` (cntqc's: the reaction's first drop), `energy_pre_ev` (at the last step
 before that drop, pre-buckling), `energy_post_ev` (at `post_strain`), `phase` there, `complete`,
 `last_converged_strain`, and of the outer wall there `wave_number`, `axial_wavelength_a`,
-`periodic_amplitude_a` (`src/morphology.rs`), `error_vs_limit` (E / E0 - 1 at
-`post_strain`). The three finest cases marked `"uniform"` give the limit E0 of E(h) = E0 +
+`periodic_amplitude_a` (`src/morphology.rs`), `max_step_evaluations` (of the largest step),
+`escapes` (steps along unstable modes, `solver.escape`) and `first_escape_strain`,
+`error_vs_limit` (E / E0 - 1 at `post_strain`). The three finest cases marked `"uniform"` give the limit E0 of E(h) = E0 +
 c h^p (p on a grid; the order is not constant from 1 to 2.5 A), written to
 OUT/post_buckling_limit.json with p.
 
@@ -62,7 +63,7 @@ from cntqc_calib.cache import write_text_atomic  # noqa: E402
 COLUMNS = ["case", "span_a", "columns", "axial_spans", "quadrature", "dofs", "wall_s",
            "evaluations", "buckling_strain", "energy_pre_ev", "energy_post_ev", "post_strain",
            "phase", "complete", "last_converged_strain", "wave_number", "axial_wavelength_a",
-           "periodic_amplitude_a"]
+           "periodic_amplitude_a", "max_step_evaluations", "escapes", "first_escape_strain"]
 
 
 def scenes(cfg: dict, repo: Path = REPO) -> dict[str, dict]:
@@ -128,6 +129,10 @@ def collect(name: str, run: Path, wall_s: float | None, strain: float | None = N
         "wave_number": outer.get("wave_number") if reached else None,
         "axial_wavelength_a": (outer.get("axial_wavelength_a") or None) if reached else None,
         "periodic_amplitude_a": outer.get("periodic_amplitude_a") if reached else None,
+        "max_step_evaluations": max(int(r["evaluations"]) for r in steps),
+        "escapes": sum(int(r.get("escapes") or 0) for r in steps),
+        "first_escape_strain": next((float(r["load"]) for r in steps
+                                     if int(r.get("escapes") or 0) > 0), None),
     }
 
 
