@@ -37,8 +37,10 @@ the main table (`max_abs_rel_error`, `worst_load`, `loads_compared`, `loads_miss
 the reference converged and the case did not; with relaxed vdW audits in the runs also
 `audit_energy_ev`, `model_error`, `audit_rel_error` per load and `max_abs_model_error`,
 `max_abs_audit_rel_error` per case, bench/post_buckling_mwcnt10_audit.json). Other config keys: `prefix` (output file stem,
-default post_buckling; its runs go to $CNTQC_CACHE/bench/PREFIX), `title`, and `plot_from`
-(the strain from which the curves are drawn, default 0.05).
+default post_buckling; its runs go to $CNTQC_CACHE/bench/PREFIX), `title`, `plot_from`
+(the strain from which the curves are drawn, default 0.05) and `plot` ("solver": evaluations
+per step and the lowest curvature of the searches for unstable modes instead of the energies,
+bench/escape_dwcnt.json).
 """
 
 from __future__ import annotations
@@ -323,6 +325,48 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     plt.close(fig)
 
 
+def plot_solver(steps: dict[str, list[dict]], out: Path, title: str, plot_from: float) -> None:
+    """The solver's side of a study (config `"plot": "solver"`): evaluations per step against
+    the load for every case (left), and the lowest curvature of each step's search for unstable
+    modes (`lowest_curvature`, negative: unstable) for the cases that searched (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
+    for i, (name, rows) in enumerate(steps.items()):
+        rows = [r for r in rows if float(r["load"]) >= plot_from - 1e-12 and float(r["load"]) > 0]
+        style = "--" if "escape" in name or "check" in name else "-"
+        if rows:
+            a.plot([100 * float(r["load"]) for r in rows], [int(r["evaluations"]) for r in rows],
+                   style, lw=1.0, color=f"C{i % 10}", label=name)
+        pts = [(100 * float(r["load"]), float(r["lowest_curvature"])) for r in rows
+               if r.get("lowest_curvature") not in (None, "", "NaN", "nan")]
+        if pts:
+            x, y = zip(*pts)
+            b.plot(x, y, "o" + style, ms=3, lw=0.8, color=f"C{i % 10}", label=name)
+            for r in rows:
+                if int(r.get("escapes") or 0) > 0:
+                    b.axvline(100 * float(r["load"]), color=f"C{i % 10}", lw=0.5, alpha=0.5)
+    a.set_yscale("log")
+    a.set_xlabel("compressive strain (%)")
+    a.set_ylabel("evaluations in the step")
+    a.legend(fontsize=6, ncol=2)
+    a.grid(alpha=0.3, which="both")
+    b.axhline(0, color="k", lw=0.6)
+    b.set_yscale("symlog", linthresh=0.01)
+    b.set_xlabel("compressive strain (%)")
+    b.set_ylabel("lowest curvature of P^-1 H (negative: unstable)")
+    b.set_title("vertical lines: steps that escaped along an unstable mode", fontsize=9)
+    b.legend(fontsize=6)
+    b.grid(alpha=0.3, which="both")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    M.savefig_atomic(fig, out)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -410,9 +454,13 @@ def main(argv=None) -> int:
         print(f"limit h -> 0: E0 = {fit['energy_limit_ev']:.2f} eV, order p = {fit['order']:.2f}, "
               f"rms residual {fit['rms_residual_ev']:.3f} eV over spans {fit['spans_a']}")
     write_text_atomic(a.out / f"{prefix}.csv", buf.getvalue())
-    plot(rows, curves, a.out / f"{prefix}.png", fit, flagged, errors=errors,
-         plot_from=cfg.get("plot_from", 0.05), reference=reference,
-         **({"title": cfg["title"]} if "title" in cfg else {}))
+    if cfg.get("plot") == "solver":
+        plot_solver(steps, a.out / f"{prefix}.png", cfg.get("title", prefix),
+                    cfg.get("plot_from", 0.0))
+    else:
+        plot(rows, curves, a.out / f"{prefix}.png", fit, flagged, errors=errors,
+             plot_from=cfg.get("plot_from", 0.05), reference=reference,
+             **({"title": cfg["title"]} if "title" in cfg else {}))
     print(buf.getvalue())
     print(f"wrote {a.out / (prefix + '.csv')} and {a.out / (prefix + '.png')}")
     return 0

@@ -161,3 +161,19 @@ def test_the_audit_config_audits_piece_cases_in_the_other_model():
         assert s == p, name
         assert a["relax"] and a["gradient_rms_tolerance_ev_per_a"] == 1e-4
         assert a["model"] == ("local" if s["vdw"]["model"] == "exact" else "exact")
+
+
+def test_the_solver_plot_draws_evaluations_and_curvatures(tmp_path):
+    pb = _load()
+    steps = {
+        "a": [{"load": "0", "evaluations": "1", "lowest_curvature": "NaN", "escapes": "0"},
+              {"load": "0.01", "evaluations": "12", "lowest_curvature": "NaN", "escapes": "0"}],
+        "a_check": [{"load": "0", "evaluations": "1", "lowest_curvature": "NaN", "escapes": "0"},
+                    {"load": "0.01", "evaluations": "40", "lowest_curvature": "0.3", "escapes": "0"},
+                    {"load": "0.02", "evaluations": "90", "lowest_curvature": "-0.1",
+                     "escapes": "1"}],
+    }
+    out = tmp_path / "solver.png"
+    pb.plot_solver(steps, out, "title", 0.0)
+    assert out.stat().st_size > 10_000
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
