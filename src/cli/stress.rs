@@ -142,7 +142,7 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
     std::fs::create_dir_all(partial.join("failures"))
         .with_context(|| format!("creating {}", partial.display()))?;
     let mut csv = String::from(
-        "case,family,outcome,seconds,dofs,evaluations,iterations,bridges_broken,walls,quadrature,preconditioner,vdw,detail\n",
+        "case,family,outcome,seconds,dofs,evaluations,iterations,bridges_broken,walls,quadrature,preconditioner,vdw,escape_at_convergence,audit_relax,detail\n",
     );
     for r in records {
         let c = case(args.seed, r.index);
@@ -151,7 +151,7 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
         let knob = |v: &serde_json::Value| csv_field(&v.to_string().replace('"', ""));
         let _ = writeln!(
             csv,
-            "{},{},{},{:.4},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{},{}",
             r.index,
             r.family.name(),
             r.outcome.name(),
@@ -164,6 +164,8 @@ fn write_outputs(args: &Args, records: &[CaseRecord], seconds: f64) -> anyhow::R
             knob(&scene["mesh"]["quadrature"]),
             knob(&scene["solver"]["preconditioner"]),
             knob(&scene["vdw"]["model"]),
+            knob(&scene["solver"]["escape"]["at_convergence"]),
+            knob(&scene["vdw"]["audit"]["relax"]),
             csv_field(&r.detail)
         );
         if r.outcome == Outcome::Unexplained {

@@ -16,13 +16,21 @@
 
 use std::path::Path;
 
-use super::run::RunError;
-use super::{LoadingSpec, Scene};
+use super::{Scene, SceneError};
 use crate::potential::Rebo;
 use crate::shell::loading::{relax_free, solve_with_updates, LoadError};
 use crate::shell::loads::Load;
 use crate::shell::tube::TubeError;
 use crate::shell::{RelaxOptions, Termination, Tube, TubeObjective, TubeState};
+
+/// Why an audit could not be set up or an audited state could not be evaluated.
+#[derive(Debug, thiserror::Error)]
+pub enum AuditError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error("{0}")]
+    Failed(String),
+}
 
 /// The audit of one recorded state.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -70,23 +78,23 @@ impl VdwAudit {
         rebo: &Rebo,
         a0: f64,
         relaxed: &[f64],
-    ) -> Result<Option<Self>, RunError> {
+    ) -> Result<Option<Self>, AuditError> {
         let Some(spec) = scene.vdw.as_ref().and_then(|v| v.audit.clone()) else {
             return Ok(None);
         };
         let tube = scene
             .build_audit(rebo, a0, path)?
             .expect("the scene has an audit");
-        let err = |e: TubeError| RunError::Audit(e.to_string());
+        let err = |e: TubeError| AuditError::Failed(e.to_string());
         let mut state = tube.state().map_err(err)?;
         let zero_vdw_ev = tube.energy(relaxed, &mut state).map_err(err)?.vdw_ev;
         let relaxed = if spec.relax {
-            let relax_err = |e: LoadError| RunError::Audit(format!("free relaxation: {e}"));
+            let relax_err = |e: LoadError| AuditError::Failed(format!("free relaxation: {e}"));
             let mut zero = relaxed.to_vec();
             let report = relax_free(&tube, &mut state, &mut zero, &scene.relax_options())
                 .map_err(relax_err)?;
             if report.termination != Termination::Converged {
-                return Err(RunError::Audit(format!(
+                return Err(AuditError::Failed(format!(
                     "the audit model's free relaxation did not converge: {:?}",
                     report.termination
                 )));
@@ -98,7 +106,7 @@ impl VdwAudit {
                 &zero,
                 scene.boundary.clamped_rows,
             )
-            .map_err(|e| RunError::Audit(e.to_string()))?;
+            .map_err(|e| AuditError::Failed(e.to_string()))?;
             let mut options = scene.step_options().relax;
             options.escape = None;
             if let Some(tol) = spec.gradient_rms_tolerance_ev_per_a {
@@ -183,21 +191,10 @@ impl VdwAudit {
     }
 
     /// The values of every audited state, or the first error.
-    pub fn finish(self) -> Result<Vec<AuditValue>, RunError> {
+    pub fn finish(self) -> Result<Vec<AuditValue>, AuditError> {
         match self.error {
-            Some(e) => Err(RunError::Audit(e)),
+            Some(e) => Err(AuditError::Failed(e)),
             None => Ok(self.values),
         }
-    }
-}
-
-/// Why a relaxed audit cannot be run for `scene`, if it cannot (four-point bending: the
-/// audit tube has no rollers).
-pub fn relax_unsupported(scene: &Scene) -> Option<&'static str> {
-    match scene.loading {
-        LoadingSpec::FourPointBending { .. } => {
-            Some("a relaxed audit needs the grips of compression, torsion or bending; four-point bending's rollers are not in the audit tube; set vdw.audit.relax to false")
-        }
-        _ => None,
     }
 }

@@ -827,8 +827,13 @@ impl Scene {
                 if let Some(t) = a.gradient_rms_tolerance_ev_per_a {
                     positive("vdw.audit.gradient_rms_tolerance_ev_per_a", t)?;
                 }
-                if let (true, Some(why)) = (a.relax, audit::relax_unsupported(self)) {
-                    return bad("vdw.audit.relax", "true".into(), why);
+                // The audit tube has no rollers.
+                if a.relax && matches!(self.loading, LoadingSpec::FourPointBending { .. }) {
+                    return bad(
+                        "vdw.audit.relax",
+                        "true".into(),
+                        "a relaxed audit needs the grips of compression, torsion or bending; four-point bending's rollers are not in the audit tube; set vdw.audit.relax to false",
+                    );
                 }
             }
             if let Some(eta) = v.eta_ev_a6 {

@@ -37,7 +37,7 @@ pub enum RunError {
     #[error("morphology: {0}")]
     Morphology(crate::shell::ShellError),
     #[error("vdW audit: {0}")]
-    Audit(String),
+    Audit(#[from] super::audit::AuditError),
     #[error("the initial free relaxation did not converge ({0}); loosen solver.relax_tolerance_ev_per_a or raise solver.max_iterations")]
     NotRelaxed(String),
 }

@@ -272,7 +272,8 @@ pub const WALL_SETS: [&[[u32; 2]]; 10] = [
 ];
 
 /// A small valid scene: one to three walls, 12-40 A long, spans of 1.5-5 A, random
-/// quadrature, vdW model, pairs, preconditioner, predictor and imperfection. `two_walls` forces a
+/// quadrature, vdW model, pairs, preconditioner, predictor, imperfection, escape (a search
+/// for unstable modes) and vdW audit. `two_walls` forces a
 /// DWCNT (for bridges).
 fn random_scene(d: &mut Draw, index: usize, two_walls: bool) -> Value {
     let wall_sets: &[&[[u32; 2]]] = if two_walls {
@@ -302,6 +303,29 @@ fn random_scene(d: &mut Draw, index: usize, two_walls: bool) -> Value {
         Value::Null
     };
     let steps = 1 + d.below(4);
+    let preconditioner = d.pick(&["none", "shell"]);
+    // The escape (a Lanczos search for unstable modes) needs the shell preconditioner.
+    let escape = if preconditioner == "shell" && d.chance(0.3) {
+        json!({"lanczos_steps": 4 + d.below(12), "at_convergence": d.chance(0.5)})
+    } else {
+        Value::Null
+    };
+    // A vdW audit in the other model, sometimes relaxed (src/scene/audit.rs).
+    let vdw = match (vdw, d.chance(0.2)) {
+        (Value::Object(mut v), true) => {
+            let other = if v["model"] == "exact" {
+                "local"
+            } else {
+                "exact"
+            };
+            v.insert(
+                "audit".into(),
+                json!({"model": other, "relax": d.chance(0.5)}),
+            );
+            Value::Object(v)
+        }
+        (v, _) => v,
+    };
     json!({
         "name": format!("stress_{index}"),
         "walls": walls,
@@ -318,9 +342,10 @@ fn random_scene(d: &mut Draw, index: usize, two_walls: bool) -> Value {
             "max_iterations": 200 + d.below(800),
             "memory": 3 + d.below(15),
             "max_halvings": d.below(5),
-            "preconditioner": d.pick(&["none", "shell"]),
+            "preconditioner": preconditioner,
             "predictor": d.pick(&["affine", "secant"]),
             "refresh_preconditioner_after": 10 + d.below(50),
+            "escape": escape,
         },
         "output": {"vtu_every": 0},
     })

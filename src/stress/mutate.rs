@@ -137,6 +137,23 @@ pub fn malformed(below: &mut dyn FnMut(usize) -> usize, mut base: Value) -> (Str
             "non-physical value",
         ),
         (
+            "/vdw",
+            Some(json!({"audit": {"quadrature": [3, 0]}})),
+            "non-physical value",
+        ),
+        (
+            "/vdw",
+            Some(
+                json!({"audit": {"model": "exact", "relax": true, "gradient_rms_tolerance_ev_per_a": -1e-4}}),
+            ),
+            "non-physical value",
+        ),
+        (
+            "/solver/escape",
+            Some(json!({"lanczos_steps": 0})),
+            "non-physical value",
+        ),
+        (
             "/bridges",
             Some(json!({"type": "sp3", "density": -0.01, "params": "paper"})),
             "non-physical value",
