@@ -340,12 +340,20 @@ fn an_audit_adds_its_column_and_summary_line() {
         "the exact model minimised from each state: {rows:?}"
     );
     let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    let line = |start: &str| {
+        summary
+            .lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("no line `{start}` in {summary}"))
+            .to_string()
+    };
+    let last = line("vdW audit at the last converged load 6.00000e-3");
+    let worst = line("vdW audit (energy_audit_relaxed_ev): at most");
+    for l in [&last, &worst] {
+        assert!(!l.contains("NaN") && l.contains(" %"), "{l}");
+    }
     assert!(
-        summary.contains("vdW audit (energy_vdw_audit_ev)"),
-        "{summary}"
-    );
-    assert!(
-        summary.contains("vdW audit (energy_audit_relaxed_ev)"),
-        "{summary}"
+        !summary.contains("problem(s)"),
+        "no audit problem on this tube: {summary}"
     );
 }

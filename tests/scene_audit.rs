@@ -53,11 +53,12 @@ fn the_audit_is_the_audit_models_vdw_energy_of_each_recorded_state() {
         .audit
         .as_ref()
         .expect("audit values kept")
+        .values
         .iter()
         .map(|a| a.vdw_ev)
         .collect();
     assert_eq!(
-        result.audit.as_ref(),
+        result.audit.as_ref().map(|a| &a.values),
         Some(&reported),
         "the result keeps what the progress reported"
     );
@@ -104,10 +105,13 @@ fn the_audit_is_the_audit_models_vdw_energy_of_each_recorded_state() {
 
 #[test]
 fn an_audit_in_the_runs_own_model_repeats_its_vdw_energy() {
-    let s = scene("exact", r#"{ "model": "exact", "quadrature": [2, 2] }"#);
+    // The same samples asked for another way (at most 1.6 A apart on spans under 3.2 A: two
+    // per span, as the run's 2 x 2): the scene check refuses the literal same set-up.
+    let s = scene("exact", r#"{ "model": "exact", "sample_spacing_a": 1.6 }"#);
     let (result, _, _) = run(&s);
     let audit = result.audit.unwrap();
-    for (a, r) in audit.iter().zip(&result.run.records) {
+    assert!(audit.problems.is_empty(), "{:?}", audit.problems);
+    for (a, r) in audit.values.iter().zip(&result.run.records) {
         let a = a.vdw_ev;
         assert!(
             (a - r.energy.vdw_ev).abs() < 1e-9,
@@ -143,6 +147,8 @@ fn a_relaxed_audit_in_the_runs_own_model_repeats_its_energies() {
     let (result, audit, _) = run(&s);
     for (a, r) in audit.iter().zip(&result.run.records) {
         let relaxed = a.relaxed_ev.unwrap();
+        // The state evaluated, the minimisation's first gradient already below the test.
+        assert!(a.evaluations <= 3, "{} evaluations", a.evaluations);
         println!(
             "load {:.4}: run {:.9} eV, relaxed audit {relaxed:.9} eV, {} evaluations",
             r.load,
@@ -182,7 +188,10 @@ fn a_relaxed_exact_audit_of_a_local_run_matches_a_run_in_the_exact_model() {
             relaxed / e - 1.0,
             a.evaluations
         );
-        if l.step > 0 {
+        if l.step == 0 {
+            // At rest the audit starts from its own relaxed state, a minimum already.
+            assert!(a.evaluations <= 3, "{} evaluations at rest", a.evaluations);
+        } else {
             // The exact run's minimum at each load, reached from the local run's states.
             assert!((relaxed / e - 1.0).abs() < 2e-4, "load {}", l.load);
             // The local run itself is further off (the audit measures something).

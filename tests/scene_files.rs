@@ -209,6 +209,11 @@ fn bad_scenes_name_the_file_and_the_field() {
             &["vdw.audit.model", "unknown variant `fast`"],
         ),
         (
+            "\"length_a\": 20.0",
+            "\"length_a\": 20.0, \"vdw\": {\"audit\": {}}",
+            &["`vdw.audit.model` = exact", "repeats the run's vdW energy"],
+        ),
+        (
             "\"loading\": { \"kind\": \"compression\", \"max_strain\": 0.01",
             "\"vdw\": {\"audit\": {\"relax\": true}}, \"loading\": { \"kind\": \"four_point_bending\", \"support_span_a\": 16.0, \"load_span_a\": 8.0, \"max_deflection_a\": 1.0",
             &["`vdw.audit.relax` = true", "rollers are not in the audit tube"],

@@ -13,6 +13,11 @@
 //!   at the same load measured from the audit model's own relaxed length: what a run in the
 //!   audit model would record at that load if it took the run's branch. The state handed to
 //!   it is the audit's relaxed state plus the run's displacement from its relaxed state.
+//!   With bridges, the audit's bridges break by the same law along its own minimisations, so
+//!   where they break differently from the run's the audited branch is the audit's own.
+//!
+//! What fails in an audit (an evaluation, a minimisation that does not converge) is NaN in
+//! its value and a line in [`AuditRun::problems`]; it never stops the run.
 
 use std::path::Path;
 
@@ -42,7 +47,7 @@ pub struct AuditValue {
     /// relaxed state (eV); `None` without `relax` (NaN if that minimisation did not
     /// converge).
     pub relaxed_ev: Option<f64>,
-    /// Energy evaluations the audit spent on this state.
+    /// Energy evaluations the audit spent on this state (failed attempts included).
     pub evaluations: usize,
 }
 
@@ -57,6 +62,16 @@ struct Relaxed {
     zero_ev: f64,
 }
 
+/// The audit of a whole run: one value per recorded state, and what went wrong on the way.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AuditRun {
+    pub values: Vec<AuditValue>,
+    /// One line per state whose audit failed (its values NaN) or whose minimisation did not
+    /// converge (`relaxed_ev` NaN), naming the load. An audit is a measurement: its problems
+    /// never stop the run.
+    pub problems: Vec<String>,
+}
+
 /// The audit model's tube and state along a run.
 pub struct VdwAudit {
     tube: Tube,
@@ -64,9 +79,7 @@ pub struct VdwAudit {
     /// Its vdW energy at the run's relaxed state (eV).
     zero_vdw_ev: f64,
     relaxed: Option<Relaxed>,
-    values: Vec<AuditValue>,
-    /// The first evaluation that failed (the run goes on; [`VdwAudit::finish`] returns it).
-    error: Option<String>,
+    run: AuditRun,
 }
 
 impl VdwAudit {
@@ -127,74 +140,71 @@ impl VdwAudit {
             state,
             zero_vdw_ev,
             relaxed,
-            values: Vec::new(),
-            error: None,
+            run: AuditRun {
+                values: Vec::new(),
+                problems: Vec::new(),
+            },
         }))
     }
 
-    /// Audit the recorded state `dofs` at load `load`; the value is also kept. After a
-    /// failed evaluation the values are NaN and the error is kept for [`Self::finish`].
+    /// Audit the recorded state `dofs` at load `load`; the value is also kept. What fails is
+    /// NaN in the value and a line in [`AuditRun::problems`].
     pub fn evaluate(&mut self, dofs: &[f64], load: f64) -> AuditValue {
-        let value = match self.audit(dofs, load) {
-            Ok(v) => v,
+        let mut problem = |what: String| self.run.problems.push(format!("load {load:.5e}: {what}"));
+        let vdw_ev = match self.tube.energy(dofs, &mut self.state) {
+            Ok(e) => e.vdw_ev - self.zero_vdw_ev,
             Err(e) => {
-                self.error.get_or_insert(e);
-                AuditValue {
-                    vdw_ev: f64::NAN,
-                    relaxed_ev: self.relaxed.as_ref().map(|_| f64::NAN),
-                    evaluations: 0,
-                }
+                problem(format!("the vdW energy of the state: {e}"));
+                f64::NAN
             }
         };
-        self.values.push(value);
+        let mut value = AuditValue {
+            vdw_ev,
+            relaxed_ev: None,
+            evaluations: 1,
+        };
+        if let Some(r) = &self.relaxed {
+            // The run's displacement from its relaxed state, applied to the audit's relaxed
+            // state, with the grips at the load of the audit's own relaxed length.
+            let mut x: Vec<f64> = dofs
+                .iter()
+                .zip(&r.run_zero)
+                .zip(&r.zero)
+                .map(|((d, d0), z)| z + (d - d0))
+                .collect();
+            r.load.place_grips(&mut x, load);
+            let mut obj = TubeObjective::new(&self.tube, std::mem::take(&mut self.state));
+            let outcome = solve_with_updates(&mut obj, &mut x, Some(r.load.fixed()), &r.options);
+            value.evaluations += obj.evaluations;
+            self.state = obj.state;
+            value.relaxed_ev = Some(match outcome {
+                Ok((report, _)) if report.termination == Termination::Converged => {
+                    report.energy_ev - r.zero_ev
+                }
+                Ok((report, _)) => {
+                    problem(format!(
+                        "the minimisation did not converge: {:?} after {} iterations",
+                        report.termination, report.iterations
+                    ));
+                    f64::NAN
+                }
+                Err(e) => {
+                    problem(format!("the minimisation failed: {e}"));
+                    f64::NAN
+                }
+            });
+            // As between load steps: a factor that let a minimisation run long (buckling)
+            // no longer matches the geometry.
+            if value.evaluations as u64 > r.options.refresh_preconditioner_after {
+                self.state.invalidate_preconditioner();
+            }
+        }
+        self.run.values.push(value);
         value
     }
 
-    fn audit(&mut self, dofs: &[f64], load: f64) -> Result<AuditValue, String> {
-        let vdw_ev = self
-            .tube
-            .energy(dofs, &mut self.state)
-            .map_err(|e| e.to_string())?
-            .vdw_ev
-            - self.zero_vdw_ev;
-        let Some(r) = &self.relaxed else {
-            return Ok(AuditValue {
-                vdw_ev,
-                relaxed_ev: None,
-                evaluations: 1,
-            });
-        };
-        // The run's displacement from its relaxed state, applied to the audit's relaxed
-        // state, with the grips at the load of the audit's own relaxed length.
-        let mut x: Vec<f64> = dofs
-            .iter()
-            .zip(&r.run_zero)
-            .zip(&r.zero)
-            .map(|((d, d0), z)| z + (d - d0))
-            .collect();
-        r.load.place_grips(&mut x, load);
-        let mut obj = TubeObjective::new(&self.tube, std::mem::take(&mut self.state));
-        let outcome = solve_with_updates(&mut obj, &mut x, Some(r.load.fixed()), &r.options);
-        let evaluations = 1 + obj.evaluations;
-        self.state = obj.state;
-        let (report, _) = outcome.map_err(|e| format!("minimisation at load {load:.5e}: {e}"))?;
-        let relaxed_ev = if report.termination == Termination::Converged {
-            report.energy_ev - r.zero_ev
-        } else {
-            f64::NAN
-        };
-        Ok(AuditValue {
-            vdw_ev,
-            relaxed_ev: Some(relaxed_ev),
-            evaluations,
-        })
-    }
-
-    /// The values of every audited state, or the first error.
-    pub fn finish(self) -> Result<Vec<AuditValue>, AuditError> {
-        match self.error {
-            Some(e) => Err(AuditError::Failed(e)),
-            None => Ok(self.values),
-        }
+    /// The values of every audited state and the problems met.
+    pub fn finish(self) -> AuditRun {
+        self.run
     }
 }

@@ -827,6 +827,15 @@ impl Scene {
                 if let Some(t) = a.gradient_rms_tolerance_ev_per_a {
                     positive("vdw.audit.gradient_rms_tolerance_ev_per_a", t)?;
                 }
+                let same_samples = v.model == VdwModel::Local
+                    || (a.quadrature == v.quadrature && a.sample_spacing_a == v.sample_spacing_a);
+                if a.model == v.model && same_samples && !a.relax {
+                    return bad(
+                        "vdw.audit.model",
+                        format!("{:?}", a.model).to_lowercase(),
+                        "the run's own model on the same samples repeats the run's vdW energy; audit in the other model (\"exact\" behind \"local\") or with other samples",
+                    );
+                }
                 // The audit tube has no rollers.
                 if a.relax && matches!(self.loading, LoadingSpec::FourPointBending { .. }) {
                     return bad(

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::audit::{AuditValue, VdwAudit};
+use super::audit::{AuditRun, AuditValue, VdwAudit};
 use super::fits::{first_drop, initial_rigidity, two_segments, TwoSegments};
 use super::{LoadingSpec, Scene, SceneError};
 use crate::lattice::{Chirality, ReferenceLattice};
@@ -169,8 +169,8 @@ pub struct SceneResult {
     /// The morphology of every recorded state, in the order of `run.records`.
     pub morphology: Vec<Morphology>,
     /// The audit of every recorded state ([`super::audit`]), in the order of
-    /// `run.records`; `None` without an audit.
-    pub audit: Option<Vec<AuditValue>>,
+    /// `run.records`, and its problems; `None` without an audit.
+    pub audit: Option<AuditRun>,
     pub summary: Summary,
 }
 
@@ -411,7 +411,7 @@ pub fn run_scene(
         .into_iter()
         .collect::<Result<Vec<Morphology>, _>>()
         .map_err(RunError::Morphology)?;
-    let audit = audit.map(VdwAudit::finish).transpose()?;
+    let audit = audit.map(VdwAudit::finish);
     let steps = &run.records[1..];
     let seconds_per_step = if steps.is_empty() {
         0.0

@@ -22,6 +22,7 @@ use std::time::{Duration, Instant};
 
 use crate::material::sheet::relaxed_bond_length;
 use crate::potential::{default_rebo_path, Cutoff, Rebo};
+use crate::scene::audit::VdwAudit;
 use crate::scene::run::{reference_cylinders, wall_references, WallReference};
 use crate::scene::{Scene, SceneError};
 use crate::shell::loading::{relax_free, solve_with_updates, step_load, LoadError};
@@ -418,6 +419,12 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
     match &c.action {
         Action::Compress => {
             let mut finite = true;
+            // The vdW audit, if the scene asks for one (a measurement: its problems are
+            // named in the detail, never the case's outcome; a NaN without one is a defect).
+            let mut audit = match VdwAudit::new(&scene, path, rebo, *a0, &dofs) {
+                Ok(a) => a,
+                Err(e) => return (Outcome::OutsideDomain, format!("vdW audit set-up: {e}")),
+            };
             let run = step_load(
                 &tube,
                 state,
@@ -430,11 +437,38 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
                     finite &= r.energy.total().is_finite()
                         && r.reaction.is_finite()
                         && x.iter().all(|v| v.is_finite());
+                    if let Some(a) = audit.as_mut() {
+                        a.evaluate(x, r.load);
+                    }
                 },
             );
             let run = match run {
                 Ok(r) => r,
                 Err(e) => return classify_error(&e),
+            };
+            let audit = audit.map(VdwAudit::finish);
+            if let Some(a) = &audit {
+                let unexplained = a
+                    .values
+                    .iter()
+                    .filter(|v| {
+                        !v.vdw_ev.is_finite() || v.relaxed_ev.is_some_and(|e| !e.is_finite())
+                    })
+                    .count();
+                if unexplained > a.problems.len() {
+                    return (
+                        Outcome::Unexplained,
+                        format!(
+                            "{unexplained} audited states are NaN, {} problems named",
+                            a.problems.len()
+                        ),
+                    );
+                }
+            }
+            let audit_note = match &audit {
+                Some(a) if !a.problems.is_empty() => format!("; audit: {}", a.problems.join("; ")),
+                Some(a) => format!("; audit: {} states", a.values.len()),
+                None => String::new(),
             };
             record.iterations += run.records.iter().map(|r| r.iterations).sum::<u64>();
             record.bridges_broken = alive0 - run.records.last().map_or(alive0, |r| r.bridges_alive);
@@ -447,9 +481,9 @@ fn execute(shared: &Shared, c: &Case, record: &mut CaseRecord) -> (Outcome, Stri
             match run.stopped {
                 None => (
                     Outcome::Converged,
-                    format!("{} load steps", run.records.len() - 1),
+                    format!("{} load steps{audit_note}", run.records.len() - 1),
                 ),
-                Some(m) => (Outcome::StepFailed, m),
+                Some(m) => (Outcome::StepFailed, format!("{m}{audit_note}")),
             }
         }
         Action::Hold {

@@ -8,7 +8,7 @@ use anyhow::{bail, Context};
 use cntqc::morphology::Morphology;
 use cntqc::output::{run_plot, steps, vtu};
 use cntqc::potential::{default_rebo_path, Rebo};
-use cntqc::scene::audit::AuditValue;
+use cntqc::scene::audit::{AuditRun, AuditValue};
 use cntqc::scene::run::{run_scene, Progress, SceneResult};
 use cntqc::scene::Scene;
 use cntqc::shell::loading::StepRecord;
@@ -226,7 +226,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         kind,
         &result.run.records,
         &result.morphology,
-        result.audit.as_deref(),
+        result.audit.as_ref().map(|a| a.values.as_slice()),
     )?;
     run_plot::write(
         &partial.join("steps.png"),
@@ -473,32 +473,54 @@ fn audit_note(r: &StepRecord, a: &AuditValue) -> String {
     note
 }
 
-/// The summary lines of a vdW audit: the largest change of the total energy if the run's
-/// vdW energy were the audit model's, and (if it relaxes) the largest deviation of the
-/// audit model's minimised energy, relative to the run's energy, over the converged loaded
-/// states.
-fn audit_lines(records: &[StepRecord], audit: &[AuditValue]) -> String {
-    let worst = |f: &dyn Fn(&StepRecord, &AuditValue) -> Option<f64>| {
-        records
-            .iter()
-            .zip(audit)
-            .filter(|(r, _)| r.converged && r.step > 0 && r.energy.total() != 0.0)
-            .filter_map(|(r, a)| f(r, a).map(|d| (r.load, d)))
-            .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()))
-    };
-    let same_state = worst(&|r, a| Some((a.vdw_ev - r.energy.vdw_ev) / r.energy.total()));
-    let Some((load, d)) = same_state else {
-        return "vdW audit: no converged loaded state\n".to_string();
-    };
-    let mut t = format!(
-        "vdW audit (energy_vdw_audit_ev): the audit model's vdW energy of each state moves the total by at most {:+.3} % (at load {load:.5e}; includes a term linear in the load from the models' different relaxed states)\n",
-        100.0 * d
-    );
-    if let Some((load, d)) = worst(&|r, a| a.relaxed_ev.map(|e| e / r.energy.total() - 1.0)) {
+/// The summary lines of a vdW audit, relative to the run's energy: at the last converged
+/// loaded state the audit model's vdW energy of the state (it carries a term linear in the
+/// load from the two models' different relaxed states, large relative to small energies) and,
+/// if it relaxes, its minimised energy; the largest deviation of the minimised energy over the
+/// converged loaded states; and the audit's problems.
+fn audit_lines(records: &[StepRecord], audit: &AuditRun) -> String {
+    let audited: Vec<(&StepRecord, &AuditValue)> = records
+        .iter()
+        .zip(&audit.values)
+        .filter(|(r, _)| r.converged && r.step > 0 && r.energy.total() != 0.0)
+        .collect();
+    let mut t = String::new();
+    match audited.last() {
+        Some((r, a)) => {
+            t.push_str(&format!(
+                "vdW audit at the last converged load {:.5e}: the audit model's vdW energy of the state moves the total by {:+.3} % (energy_vdw_audit_ev; includes the pre-stress term linear in the load)",
+                r.load,
+                100.0 * (a.vdw_ev - r.energy.vdw_ev) / r.energy.total()
+            ));
+            if let Some(e) = a.relaxed_ev {
+                t.push_str(&format!(
+                    ", the audit model minimised from it lies {:+.3} % from the run's energy (energy_audit_relaxed_ev)",
+                    100.0 * (e / r.energy.total() - 1.0)
+                ));
+            }
+            t.push('\n');
+        }
+        None => t.push_str("vdW audit: no converged loaded state\n"),
+    }
+    let worst = audited
+        .iter()
+        .filter_map(|(r, a)| {
+            let d = a.relaxed_ev? / r.energy.total() - 1.0;
+            d.is_finite().then_some((r.load, d))
+        })
+        .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()));
+    if let Some((load, d)) = worst {
         t.push_str(&format!(
-            "vdW audit (energy_audit_relaxed_ev): the audit model minimised from each state lies at most {:+.3} % from the run's energy (at load {load:.5e}), {} evaluations in all\n",
+            "vdW audit (energy_audit_relaxed_ev): at most {:+.3} % from the run's energy (at load {load:.5e}), {} evaluations in all\n",
             100.0 * d,
-            audit.iter().map(|a| a.evaluations).sum::<usize>()
+            audit.values.iter().map(|a| a.evaluations).sum::<usize>()
+        ));
+    }
+    if !audit.problems.is_empty() {
+        t.push_str(&format!(
+            "vdW audit: {} problem(s), their values NaN: {}\n",
+            audit.problems.len(),
+            audit.problems.join("; ")
         ));
     }
     t
