@@ -232,8 +232,9 @@ pub struct VdwSpec {
     #[serde(default)]
     pub sample_spacing_a: Option<f64>,
     /// If given, every recorded state's vdW energy is evaluated a second time in this model
-    /// (`energy_vdw_audit_ev` in steps.csv): the error of the cheap model along the run's own
-    /// path, at one energy evaluation per state. Off by default.
+    /// (`energy_vdw_audit_ev` in steps.csv, one evaluation per state) and, with `relax`, the
+    /// model minimised from it (`energy_audit_relaxed_ev`, a minimisation per state): the
+    /// error of the cheap model along the run's own path ([`audit`]). Off by default.
     #[serde(default)]
     pub audit: Option<VdwAuditSpec>,
 }
