@@ -283,19 +283,18 @@ def plot(rows: list[dict], curves: dict[str, list[tuple[float, float]]], out: Pa
     a.legend(fontsize=7)
     a.grid(alpha=0.3)
     if errors is not None:
+        # Each case against the reference, and with a relaxed audit also the audit model
+        # minimised on the case's branch.
+        series = [("rel_error", "o-", 3, 1.0, ""),
+                  ("audit_rel_error", "x--", 4, 0.8, ": audit model on its branch")]
         for i, name in enumerate(curves):
-            pts = [(e["load"], e["rel_error"]) for e in errors if e["case"] == name]
-            if name != reference and pts:
-                x, y = zip(*pts)
-                b.plot([100 * v for v in x], [100 * v for v in y], "o-", ms=3, lw=1.0,
-                       color=f"C{i % 10}", label=name)
-            # With a relaxed audit: the audit model minimised on the case's branch.
-            pts = [(e["load"], e["audit_rel_error"]) for e in errors
-                   if e["case"] == name and e.get("audit_rel_error") is not None]
-            if name != reference and pts:
-                x, y = zip(*pts)
-                b.plot([100 * v for v in x], [100 * v for v in y], "x--", ms=4, lw=0.8,
-                       color=f"C{i % 10}", label=f"{name}: audit model on its branch")
+            for key, style, ms, lw, suffix in series:
+                pts = [(e["load"], e[key]) for e in errors
+                       if e["case"] == name and e.get(key) is not None]
+                if name != reference and pts:
+                    x, y = zip(*pts)
+                    b.plot([100 * v for v in x], [100 * v for v in y], style, ms=ms, lw=lw,
+                           color=f"C{i % 10}", label=f"{name}{suffix}")
         b.axhspan(-1, 1, color="0.85", zorder=0, label="within 1 %")
         b.axhline(0, color="k", lw=0.6)
         b.set_xlabel("compressive strain (%)")

@@ -25,7 +25,7 @@ use super::{Scene, SceneError};
 use crate::potential::Rebo;
 use crate::shell::loading::{relax_free, solve_with_updates, LoadError};
 use crate::shell::loads::Load;
-use crate::shell::tube::TubeError;
+use crate::shell::tube::{EnergyParts, TubeError};
 use crate::shell::{RelaxOptions, Termination, Tube, TubeObjective, TubeState};
 
 /// Why an audit could not be set up or an audited state could not be evaluated.
@@ -49,6 +49,19 @@ pub struct AuditValue {
     pub relaxed_ev: Option<f64>,
     /// Energy evaluations the audit spent on this state (failed attempts included).
     pub evaluations: usize,
+}
+
+impl AuditValue {
+    /// Relative to the run's energy `e` of the same state (`e.total()` != 0): how far the
+    /// total moves if its vdW energy were the audit model's, and (with `relax`) how far the
+    /// audit model's minimised energy lies from it.
+    pub fn deviations(&self, e: &EnergyParts) -> (f64, Option<f64>) {
+        let total = e.total();
+        (
+            (self.vdw_ev - e.vdw_ev) / total,
+            self.relaxed_ev.map(|r| r / total - 1.0),
+        )
+    }
 }
 
 /// What the relaxed audit keeps between states.
@@ -95,9 +108,7 @@ impl VdwAudit {
         let Some(spec) = scene.vdw.as_ref().and_then(|v| v.audit.clone()) else {
             return Ok(None);
         };
-        let tube = scene
-            .build_audit(rebo, a0, path)?
-            .expect("the scene has an audit");
+        let tube = scene.build_audit(&spec, rebo, a0, path)?;
         let err = |e: TubeError| AuditError::Failed(e.to_string());
         let mut state = tube.state().map_err(err)?;
         let zero_vdw_ev = tube.energy(relaxed, &mut state).map_err(err)?.vdw_ev;
@@ -112,7 +123,7 @@ impl VdwAudit {
                     report.termination
                 )));
             }
-            let zero_ev = tube.energy(&zero, &mut state).map_err(err)?.total();
+            let zero_ev = report.energy_ev;
             let load = Load::new(
                 scene.loading.kind(),
                 &tube,
@@ -177,6 +188,7 @@ impl VdwAudit {
             let outcome = solve_with_updates(&mut obj, &mut x, Some(r.load.fixed()), &r.options);
             value.evaluations += obj.evaluations;
             self.state = obj.state;
+            let iterations = outcome.as_ref().map_or(0, |(report, _)| report.iterations);
             value.relaxed_ev = Some(match outcome {
                 Ok((report, _)) if report.termination == Termination::Converged => {
                     report.energy_ev - r.zero_ev
@@ -195,7 +207,7 @@ impl VdwAudit {
             });
             // As between load steps: a factor that let a minimisation run long (buckling)
             // no longer matches the geometry.
-            if value.evaluations as u64 > r.options.refresh_preconditioner_after {
+            if iterations > r.options.refresh_preconditioner_after {
                 self.state.invalidate_preconditioner();
             }
         }

@@ -1252,17 +1252,15 @@ impl Scene {
         }
     }
 
-    /// The tube of the vdW audit ([`VdwSpec::audit`]): the same walls, mesh (so the same
-    /// DOF layout) and bridges with the audit's vdW model; `None` without an audit.
+    /// The tube of the vdW audit `audit` ([`VdwSpec::audit`]): the same walls, mesh (so the
+    /// same DOF layout) and bridges with the audit's vdW model.
     pub fn build_audit(
         &self,
+        audit: &VdwAuditSpec,
         rebo: &Rebo,
         a0: f64,
         path: &Path,
-    ) -> Result<Option<Tube>, SceneError> {
-        let Some(audit) = self.vdw.as_ref().and_then(|v| v.audit.clone()) else {
-            return Ok(None);
-        };
+    ) -> Result<Tube, SceneError> {
         let mut scene = self.clone();
         if let Some(v) = &mut scene.vdw {
             v.model = audit.model;
@@ -1270,7 +1268,7 @@ impl Scene {
             v.sample_spacing_a = audit.sample_spacing_a;
             v.audit = None;
         }
-        scene.build(rebo, a0, path).map(Some)
+        scene.build(rebo, a0, path)
     }
 
     /// The bridge settings of the scene with their law resolved (see the module docs).

@@ -458,15 +458,12 @@ fn summary(scene: &Scene, r: &SceneResult) -> String {
 /// The progress note of an audited state: how far the audit model's vdW energy of the state
 /// and (if it relaxes) its minimised energy lie from the run's energy, relative to it.
 fn audit_note(r: &StepRecord, a: &AuditValue) -> String {
-    let e = r.energy.total();
-    let mut note = format!(
-        " audit vdW {:+.3} %",
-        100.0 * (a.vdw_ev - r.energy.vdw_ev) / e
-    );
-    if let Some(relaxed) = a.relaxed_ev {
+    let (vdw, relaxed) = a.deviations(&r.energy);
+    let mut note = format!(" audit vdW {:+.3} %", 100.0 * vdw);
+    if let Some(relaxed) = relaxed {
         note.push_str(&format!(
             ", relaxed {:+.3} % ({} ev)",
-            100.0 * (relaxed / e - 1.0),
+            100.0 * relaxed,
             a.evaluations
         ));
     }
@@ -487,15 +484,16 @@ fn audit_lines(records: &[StepRecord], audit: &AuditRun) -> String {
     let mut t = String::new();
     match audited.last() {
         Some((r, a)) => {
+            let (vdw, relaxed) = a.deviations(&r.energy);
             t.push_str(&format!(
                 "vdW audit at the last converged load {:.5e}: the audit model's vdW energy of the state moves the total by {:+.3} % (energy_vdw_audit_ev; includes the pre-stress term linear in the load)",
                 r.load,
-                100.0 * (a.vdw_ev - r.energy.vdw_ev) / r.energy.total()
+                100.0 * vdw
             ));
-            if let Some(e) = a.relaxed_ev {
+            if let Some(d) = relaxed {
                 t.push_str(&format!(
                     ", the audit model minimised from it lies {:+.3} % from the run's energy (energy_audit_relaxed_ev)",
-                    100.0 * (e / r.energy.total() - 1.0)
+                    100.0 * d
                 ));
             }
             t.push('\n');
@@ -505,7 +503,7 @@ fn audit_lines(records: &[StepRecord], audit: &AuditRun) -> String {
     let worst = audited
         .iter()
         .filter_map(|(r, a)| {
-            let d = a.relaxed_ev? / r.energy.total() - 1.0;
+            let d = a.deviations(&r.energy).1?;
             d.is_finite().then_some((r.load, d))
         })
         .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()));
